@@ -1,0 +1,1 @@
+"""Emulates ArduPilot Copter and PX4 autopilots over real MAVLink."""
