@@ -1,0 +1,114 @@
+"""The one vehicle interface the agent uses, shared by both MAVLink backends.
+
+Positions are WGS-84 (degrees, metres AMSL); velocities NED in m/s; every
+``*_time_s`` is the link clock's ``now()`` at receipt (monotonic seconds).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+
+class LinkError(Exception):
+    """Transport or connection problem (no heartbeat, streams missing, socket error)."""
+
+
+class CommandRejected(LinkError):
+    """The autopilot answered a command with a result other than ACCEPTED (or never answered)."""
+
+    def __init__(self, command: int, result: int, detail: str = "") -> None:
+        self.command = int(command)
+        self.result = int(result)
+        self.detail = detail
+        super().__init__(self._text())
+
+    def _text(self) -> str:
+        from shiner_uav.link.modes import command_name, result_name
+
+        text = (f"command {command_name(self.command)} ({self.command}) rejected: "
+                f"{result_name(self.result)} ({self.result})")
+        return f"{text}: {self.detail}" if self.detail else text
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """Where the sensor value comes from on the MAVLink side.
+
+    kind "named_value": NAMED_VALUE_FLOAT whose name is ``name``;
+    kind "message": the numeric ``field`` of message ``message`` (e.g. SCALED_PRESSURE.temperature).
+    """
+
+    kind: str = "named_value"
+    name: str = "LIGHT"
+    message: str = ""
+    field: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("named_value", "message"):
+            raise ValueError(f"sensor kind must be 'named_value' or 'message', got {self.kind!r}")
+        if self.kind == "named_value" and not (1 <= len(self.name) <= 10):
+            raise ValueError(f"sensor name must be 1-10 characters (NAMED_VALUE_FLOAT), got {self.name!r}")
+        if self.kind == "message" and (not self.message or not self.field):
+            raise ValueError("sensor kind 'message' needs both message and field")
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """Latest snapshot of the vehicle as heard over the link."""
+
+    heartbeat_time_s: float | None = None
+    autopilot: str | None = None  # "ardupilot" | "px4"
+    mode: str = "UNKNOWN"  # "GUIDED","OFFBOARD","LOITER","HOLD","LAND","RTL",... or "UNKNOWN(<custom_mode>)"
+    armed: bool = False
+    in_air: bool | None = None  # from EXTENDED_SYS_STATE.landed_state; None until heard
+    gps_fix_type: int = 0
+    position_time_s: float | None = None
+    lat_deg: float = float("nan")
+    lon_deg: float = float("nan")
+    alt_amsl_m: float = float("nan")
+    relative_alt_m: float = float("nan")
+    vn_mps: float = 0.0
+    ve_mps: float = 0.0
+    vd_mps: float = 0.0
+    battery_remaining_pct: float | None = None
+    battery_voltage_v: float | None = None
+    sensor_value: float | None = None
+    sensor_time_s: float | None = None
+
+
+@runtime_checkable
+class VehicleLink(Protocol):
+    """Both backends: PymavlinkLink(conn_str, sysid, clock, sensor, tlog_path=None), MavsdkLink(...)."""
+
+    counters: dict[str, int]  # e.g. "bad_packets", "wrong_sysid", "messages"
+
+    async def open(self) -> None:
+        """Transport up; own HEARTBEAT at 1 Hz as (sysid, compid 191, MAV_TYPE_ONBOARD_CONTROLLER)."""
+
+    async def wait_heartbeat(self, timeout_s: float) -> None:
+        """Return once a HEARTBEAT from (sysid, 1) is heard; LinkError after timeout_s."""
+
+    async def request_streams(self, rate_hz: float) -> None:
+        """SET_MESSAGE_INTERVAL for what the agent needs (REQUEST_DATA_STREAM fallback); check position arrives."""
+
+    def state(self) -> VehicleState:
+        """The latest snapshot (cheap, no I/O)."""
+
+    async def take_control(self) -> None:
+        """ArduPilot: mode GUIDED. PX4: mode OFFBOARD (caller streamed setpoints >2 Hz for >1 s first)."""
+
+    async def set_mode(self, mode: str) -> None:
+        """"LAND","RTL","LOITER"/"HOLD","BRAKE","GUIDED","OFFBOARD"; confirmed by the HEARTBEAT."""
+
+    async def arm(self) -> None: ...
+
+    async def disarm(self) -> None: ...
+
+    async def takeoff(self, relative_alt_m: float) -> None:
+        """Take off to relative_alt_m above home (the command is accepted; the climb is not awaited)."""
+
+    def send_velocity_ned(self, vn_mps: float, ve_mps: float, vd_mps: float) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED, type_mask velocity only (3527)."""
+
+    async def close(self) -> None: ...
