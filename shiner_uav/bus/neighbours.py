@@ -1,0 +1,140 @@
+"""The neighbour table: the latest validated state heard from each other drone.
+
+Pure: payloads and times in, neighbours out; no I/O, no threads, no clocks of its own.
+`now_s` is the caller's local monotonic time (receive time / query time), `now_unix_s`
+the caller's unix time (only for the send-time plausibility check).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from shiner_uav.bus.wire import (
+    DEFAULT_LIMITS,
+    REASONS,
+    FlightState,
+    StateMessage,
+    WireError,
+    WireLimits,
+    decode_state,
+    sysid_from_key,
+)
+
+COUNTER_NAMES = ("accepted", "bad_key", *REASONS, "out_of_sequence", "own_sysid")
+"""Keys of `NeighbourTable.counters`. ``own_sysid`` counts payloads on our own key: our own
+echo is never delivered by the buses, so a non-zero count means another drone uses our sysid."""
+
+
+@dataclass(frozen=True)
+class Neighbour:
+    """One fresh neighbour as used by a step (swarm-frame NED metres, m/s, seconds)."""
+
+    sysid: int
+    north_m: float
+    east_m: float
+    down_m: float
+    vn_mps: float
+    ve_mps: float
+    vd_mps: float
+    sensor: float | None
+    flight_state: FlightState
+    seq: int
+    sent_time_s: float  # unix time at the sender
+    received_s: float  # local monotonic time the payload was accepted
+    age_s: float  # query time minus received_s
+    message: StateMessage
+
+
+class NeighbourTable:
+    """Latest accepted state per sysid; rejects bad, duplicate or out-of-order payloads.
+
+    Sequence rule: a payload whose seq is not above the last accepted seq from that sysid is
+    rejected (``out_of_sequence``) while that entry is fresh; once the entry is older than
+    `staleness_s` any seq is accepted, so a rebooted agent (seq restarting at 0) is heard
+    again after at most `staleness_s`.
+    """
+
+    def __init__(self, own_sysid: int, staleness_s: float, limits: WireLimits = DEFAULT_LIMITS) -> None:
+        if not staleness_s > 0:
+            raise ValueError(f"`staleness_s` must be > 0, got {staleness_s}")
+        self.own_sysid = own_sysid
+        self.staleness_s = float(staleness_s)
+        self.limits = limits
+        self.counters: dict[str, int] = dict.fromkeys(COUNTER_NAMES, 0)
+        self._entries: dict[int, tuple[StateMessage, float]] = {}
+
+    def offer(self, key: str, payload: bytes, now_s: float, now_unix_s: float) -> bool:
+        """Validate one received payload; True if it became the sysid's latest state.
+
+        Every rejection increments exactly one counter and changes nothing else.
+        """
+        try:
+            key_sysid = sysid_from_key(key)
+        except WireError:
+            self.counters["bad_key"] += 1
+            return False
+        if key_sysid == self.own_sysid:
+            self.counters["own_sysid"] += 1
+            return False
+        try:
+            msg = decode_state(payload, key_sysid, now_unix_s, self.limits)
+        except WireError as exc:
+            self.counters[exc.reason] += 1
+            return False
+        previous = self._entries.get(key_sysid)
+        if previous is not None:
+            last, received_s = previous
+            if msg.seq <= last.seq and now_s - received_s <= self.staleness_s:
+                self.counters["out_of_sequence"] += 1
+                return False
+        self._entries[key_sysid] = (msg, float(now_s))
+        self.counters["accepted"] += 1
+        return True
+
+    def fresh(self, now_s: float) -> list[Neighbour]:
+        """Neighbours heard within `staleness_s` of `now_s`, in sysid order."""
+        out: list[Neighbour] = []
+        for sysid in sorted(self._entries):
+            msg, received_s = self._entries[sysid]
+            age_s = now_s - received_s
+            if age_s > self.staleness_s:
+                continue
+            out.append(
+                Neighbour(
+                    sysid=sysid,
+                    north_m=msg.north_m,
+                    east_m=msg.east_m,
+                    down_m=msg.down_m,
+                    vn_mps=msg.vn_mps,
+                    ve_mps=msg.ve_mps,
+                    vd_mps=msg.vd_mps,
+                    sensor=msg.sensor,
+                    flight_state=msg.flight_state,
+                    seq=msg.seq,
+                    sent_time_s=msg.sent_time_s,
+                    received_s=received_s,
+                    age_s=max(0.0, age_s),
+                    message=msg,
+                )
+            )
+        return out
+
+    def positions_ne(self, now_s: float) -> np.ndarray:
+        """(K, 2) float array of fresh neighbours' (north_m, east_m), in sysid order."""
+        fresh = self.fresh(now_s)
+        if not fresh:
+            return np.zeros((0, 2))
+        return np.array([(n.north_m, n.east_m) for n in fresh], dtype=float)
+
+    def count_fresh(self, now_s: float, states: frozenset[FlightState] | set[FlightState] | None = None) -> int:
+        """How many fresh neighbours there are (optionally only those in `states`)."""
+        return sum(1 for n in self.fresh(now_s) if states is None or n.flight_state in states)
+
+    def latest(self, sysid: int) -> tuple[StateMessage, float] | None:
+        """The last accepted (message, received_s) from `sysid`, fresh or not."""
+        return self._entries.get(sysid)
+
+    def __len__(self) -> int:
+        return len(self._entries)
