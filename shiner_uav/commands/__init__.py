@@ -1,0 +1,1 @@
+"""One module per `shiner-uav` command: register(subparsers) and run(args) -> exit status."""

@@ -1,0 +1,220 @@
+"""Byte transports on the asyncio loop: UDP (in/out), TCP (client/server) and serial.
+
+Each calls ``on_data(data: bytes, datagram: bool)`` on the event loop thread as bytes
+arrive (``datagram`` True for UDP, where one datagram holds whole packets) and offers a
+synchronous, non-blocking ``write(data) -> bool`` (False when the bytes were dropped).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import socket
+from typing import Callable
+
+from shiner_uav.link.base import LinkError
+from shiner_uav.link.connstr import Endpoint
+
+OnData = Callable[[bytes, bool], None]
+
+
+class Transport:
+    """Common shape of the transports."""
+
+    endpoint: Endpoint
+    dropped_writes: int = 0
+
+    async def open(self) -> None: ...
+
+    def write(self, data: bytes) -> bool: ...
+
+    async def close(self) -> None: ...
+
+
+class _UdpProtocol(asyncio.DatagramProtocol):
+    def __init__(self, owner: "UdpTransport") -> None:
+        self.owner = owner
+
+    def datagram_received(self, data: bytes, addr: tuple) -> None:
+        self.owner._received(data, addr)
+
+    def error_received(self, exc: Exception) -> None:  # ICMP port unreachable before the peer is up
+        self.owner.socket_errors += 1
+
+
+class UdpTransport(Transport):
+    """udpin: bind and answer the last sender; udpout: send to the endpoint, hear its replies."""
+
+    def __init__(self, endpoint: Endpoint, on_data: OnData) -> None:
+        self.endpoint = endpoint
+        self._on_data = on_data
+        self._transport: asyncio.DatagramTransport | None = None
+        self._peer: tuple | None = None if endpoint.kind == "udpin" else (endpoint.host, endpoint.port)
+        self.socket_errors = 0
+        self.dropped_writes = 0
+
+    async def open(self) -> None:
+        loop = asyncio.get_running_loop()
+        ep = self.endpoint
+        try:
+            if ep.kind == "udpin":
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                sock.bind((ep.host, ep.port))
+            else:
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                sock.bind(("0.0.0.0", 0))
+                self._peer = (socket.gethostbyname(ep.host), ep.port)
+            sock.setblocking(False)
+            self._transport, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(self), sock=sock)
+        except OSError as exc:
+            raise LinkError(f"cannot open {ep}: {exc}") from exc
+
+    def _received(self, data: bytes, addr: tuple) -> None:
+        if self.endpoint.kind == "udpin":
+            self._peer = addr
+        elif addr != self._peer:  # udpout hears only the vehicle it talks to
+            self.socket_errors += 1
+            return
+        self._on_data(data, True)
+
+    def write(self, data: bytes) -> bool:
+        if self._transport is None or self._peer is None:
+            self.dropped_writes += 1
+            return False
+        self._transport.sendto(data, self._peer)
+        return True
+
+    async def close(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+
+
+class TcpTransport(Transport):
+    """tcp: connect to HOST:PORT; tcpin: listen and talk to the latest client."""
+
+    def __init__(self, endpoint: Endpoint, on_data: OnData) -> None:
+        self.endpoint = endpoint
+        self._on_data = on_data
+        self._writer: asyncio.StreamWriter | None = None
+        self._server: asyncio.base_events.Server | None = None
+        self._tasks: set[asyncio.Task] = set()
+        self.dropped_writes = 0
+
+    async def open(self) -> None:
+        ep = self.endpoint
+        try:
+            if ep.kind == "tcp":
+                reader, writer = await asyncio.open_connection(ep.host, ep.port)
+                self._attach(reader, writer)
+            else:
+                self._server = await asyncio.start_server(self._attach, ep.host, ep.port, reuse_address=True)
+        except OSError as exc:
+            raise LinkError(f"cannot open {ep}: {exc}") from exc
+
+    def _attach(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        if self._writer is not None:
+            self._writer.close()
+        self._writer = writer
+        task = asyncio.ensure_future(self._pump(reader, writer))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def _pump(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        try:
+            while data := await reader.read(4096):
+                self._on_data(data, False)
+        except (ConnectionError, OSError):
+            pass
+        finally:
+            if self._writer is writer:
+                self._writer = None
+
+    def write(self, data: bytes) -> bool:
+        if self._writer is None or self._writer.is_closing():
+            self.dropped_writes += 1
+            return False
+        self._writer.write(data)
+        return True
+
+    async def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+        if self._server is not None:
+            self._server.close()
+            self._server = None
+        for task in list(self._tasks):
+            task.cancel()
+
+
+class SerialTransport(Transport):
+    """A serial device (or pty) in raw mode at the endpoint's baud rate, read with add_reader."""
+
+    def __init__(self, endpoint: Endpoint, on_data: OnData) -> None:
+        self.endpoint = endpoint
+        self._on_data = on_data
+        self._fd: int | None = None
+        self.dropped_writes = 0
+
+    async def open(self) -> None:
+        import termios
+        import tty
+
+        ep = self.endpoint
+        speed = getattr(termios, f"B{ep.baud}", None)
+        if speed is None:
+            raise LinkError(f"baud rate {ep.baud} is not supported on this system (device {ep.device})")
+        try:
+            fd = os.open(ep.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        except OSError as exc:
+            raise LinkError(f"cannot open serial device {ep.device}: {exc}") from exc
+        try:
+            tty.setraw(fd)
+            attrs = termios.tcgetattr(fd)
+            attrs[4] = attrs[5] = speed
+            attrs[2] |= termios.CLOCAL | termios.CREAD
+            termios.tcsetattr(fd, termios.TCSANOW, attrs)
+        except termios.error as exc:
+            os.close(fd)
+            raise LinkError(f"cannot configure serial device {ep.device}: {exc}") from exc
+        self._fd = fd
+        asyncio.get_running_loop().add_reader(fd, self._readable)
+
+    def _readable(self) -> None:
+        assert self._fd is not None
+        try:
+            data = os.read(self._fd, 4096)
+        except BlockingIOError:
+            return
+        except OSError:
+            data = b""
+        if data:
+            self._on_data(data, False)
+
+    def write(self, data: bytes) -> bool:
+        if self._fd is None:
+            self.dropped_writes += 1
+            return False
+        try:
+            os.write(self._fd, data)
+            return True
+        except (BlockingIOError, OSError):
+            self.dropped_writes += 1
+            return False
+
+    async def close(self) -> None:
+        if self._fd is not None:
+            asyncio.get_running_loop().remove_reader(self._fd)
+            os.close(self._fd)
+            self._fd = None
+
+
+def make_transport(endpoint: Endpoint, on_data: OnData) -> Transport:
+    """The transport for an endpoint kind."""
+    if endpoint.kind in ("udpin", "udpout"):
+        return UdpTransport(endpoint, on_data)
+    if endpoint.kind in ("tcp", "tcpin"):
+        return TcpTransport(endpoint, on_data)
+    return SerialTransport(endpoint, on_data)
