@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
+import scipy.integrate
 import pytest
 from scipy.stats import norm
 
@@ -74,7 +75,7 @@ def test_density_integrates_to_one_and_grid_loses_no_measurable_mass(paper_chain
     # the density of step 3 is a proper pdf: integrate it on a sinh grid out to 10^4
     u = np.linspace(-math.asinh(1e5), math.asinh(1e5), 40001)
     z = 0.1 * np.sinh(u)
-    assert np.trapz(result.density(3, z), z) == pytest.approx(1.0, abs=1e-5)
+    assert scipy.integrate.trapezoid(result.density(3, z), z) == pytest.approx(1.0, abs=1e-5)
 
 
 def test_grid_refinement_converges(paper_chain):
