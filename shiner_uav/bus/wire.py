@@ -151,7 +151,7 @@ def decode_state(
         raise WireError("implausible", f"position beyond {limits.max_range_m} m")
     if abs(msg.down_m) > limits.max_abs_down_m:
         raise WireError("implausible", f"down_m beyond {limits.max_abs_down_m} m")
-    speed = math.sqrt(msg.vn_mps**2 + msg.ve_mps**2 + msg.vd_mps**2)
+    speed = math.hypot(msg.vn_mps, msg.ve_mps, msg.vd_mps)  # no overflow for huge values
     if speed > limits.max_speed_mps:
         raise WireError("implausible", f"speed {speed:.1f} m/s > {limits.max_speed_mps}")
     lead_s = msg.sent_time_s - now_unix_s

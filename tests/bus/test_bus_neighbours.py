@@ -123,3 +123,29 @@ def test_rebooted_agent_is_heard_again_once_its_entry_went_stale():
 def test_staleness_must_be_positive():
     with pytest.raises(ValueError, match="staleness_s"):
         NeighbourTable(own_sysid=1, staleness_s=0.0)
+
+
+def test_fuzzed_payloads_never_raise_and_only_count():
+    import random
+
+    rng = random.Random(1234)
+    table = NeighbourTable(own_sysid=1, staleness_s=1.0)
+    good = payload(2, seq=10**6)
+    assert table.offer(key(2), good, 0.0, NOW_UNIX)
+    offered = 1
+    for i in range(5000):
+        data = bytearray(good)
+        for _ in range(rng.randint(1, 6)):
+            action = rng.random()
+            if action < 0.5 and data:
+                data[rng.randrange(len(data))] = rng.randrange(256)
+            elif action < 0.75 and data:
+                del data[rng.randrange(len(data)):]
+            else:
+                data[rng.randrange(len(data) + 1):0] = bytes(rng.randrange(256) for _ in range(rng.randint(1, 8)))
+        table.offer(key(2), bytes(data), 0.5, NOW_UNIX)
+        table.offer(key(3), bytes(rng.randrange(256) for _ in range(rng.randint(0, 300))), 0.5, NOW_UNIX)
+        offered += 2
+    assert sum(table.counters.values()) == offered
+    for n in table.fresh(0.6):
+        assert all(math.isfinite(v) for v in (n.north_m, n.east_m, n.down_m, n.vn_mps, n.ve_mps, n.vd_mps))

@@ -308,3 +308,35 @@ def test_named_profiles_resolve():
         assert path == ZENOH_DIR / f"{name}.json5"
         zenoh.Config.from_file(str(path))  # every shipped profile parses
     assert resolve_zenoh_config(None) == ZENOH_DIR / "peer.json5"
+
+
+def test_explicit_loop_and_a_closed_loop_are_harmless():
+    swarm = unique_swarm()
+    other_loop = asyncio.new_event_loop()
+    b = ZenohBus(swarm, 2, loop=other_loop)  # built outside any running loop
+    runner = threading.Thread(target=other_loop.run_forever, daemon=True)
+    runner.start()
+    got: list[tuple[str, int]] = []
+    b.subscribe(lambda k, p: got.append((k, threading.get_ident())))
+
+    async def publish_until_heard():
+        a = ZenohBus(swarm, 1)
+        try:
+            deadline = time.monotonic() + TIMEOUT_S
+            while not got and time.monotonic() < deadline:
+                a.publish(state(1, 1))
+                await asyncio.sleep(0.05)
+            assert got and got[0] == ("shiner/" + swarm + "/state/1", runner.ident)
+            other_loop.call_soon_threadsafe(other_loop.stop)
+            runner.join(timeout=5)
+            other_loop.close()
+            heard = len(got)
+            for _ in range(5):  # b's loop is gone: samples for it are dropped quietly
+                a.publish(state(1, 2))
+                await asyncio.sleep(0.05)
+            assert len(got) == heard
+        finally:
+            a.close()
+            b.close()
+
+    asyncio.run(publish_until_heard())
