@@ -155,7 +155,7 @@ class FenceConfig(_Config):
     """
 
     kind: Literal["none", "circle", "polygon"] = "none"
-    center_ne_m: list[float] = [0.0, 0.0]
+    center_ne_m: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0])
     radius_m: float = 100.0
     vertices_ne_m: list[list[float]] = []
     margin_m: float = 1.0

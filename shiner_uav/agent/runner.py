@@ -1,0 +1,339 @@
+"""The agent's asyncio loop: wires link + bus + clock + lifecycle + controller.
+
+Every tick (1 / setpoint.resend_hz, and at each due step) it reads the vehicle state,
+advances the lifecycle, executes its actions (link commands as tasks, rule steps),
+re-sends the current setpoint (so GUID_TIMEOUT / COM_OF_LOSS_T never fire while
+healthy; nothing is sent while the lifecycle says "none") and publishes its own state
+on the bus at publish_rate_hz (and right before each step, so a swarm stepping together
+uses each other's positions at the step time).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import math
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from shiner_uav.agent.config import AgentConfig
+from shiner_uav.agent.controller import BrightnessMap, Fence, layer_vertical_mps, own_ned_m, step_setpoint
+from shiner_uav.agent.lifecycle import Command, Exit, Lifecycle, Log, Phase, Step, Tick
+from shiner_uav.agent.record import FlightRecorder
+from shiner_uav.agent.sensor import LocalSensor
+from shiner_uav.bus.base import Bus, BusError
+from shiner_uav.bus.neighbours import NeighbourTable
+from shiner_uav.bus.wire import WIRE_VERSION, FlightState, StateMessage, encode_state
+from shiner_uav.clock import Clock
+from shiner_uav.core.randomness import agent_rng
+from shiner_uav.core.rule import draw_noise
+from shiner_uav.link.base import LinkError, VehicleLink, VehicleState
+
+Emit = Callable[[dict[str, Any]], None]
+_READY_STATES = frozenset({FlightState.READY, FlightState.SWARMING})
+
+
+class AgentRunner:
+    """One agent's control loop; `await run()` returns the exit status."""
+
+    def __init__(
+        self,
+        cfg: AgentConfig,
+        sysid: int,
+        link: VehicleLink,
+        bus: Bus,
+        clock: Clock,
+        *,
+        seed: int = 0,
+        steps: int | None = None,
+        duration_s: float | None = None,
+        no_arm: bool = False,
+        wait_swarm: int = 1,
+        emit: Emit | None = None,
+        recorder: FlightRecorder | None = None,
+        unix_time: Callable[[], float] = time.time,
+        local_sensor: LocalSensor | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.sysid = sysid
+        self.link = link
+        self.bus = bus
+        self.clock = clock
+        self.seed = seed
+        self.emit = emit or (lambda event: None)
+        self.recorder = recorder
+        self.unix_time = unix_time
+        self.local_sensor = local_sensor
+        self.params = cfg.rule.params()
+        self.dt_s = cfg.rule.dt_s
+        self.ref = cfg.reference.geopoint()
+        self.brightness_of = BrightnessMap(cfg.sensor)
+        self.fence = Fence(cfg.fence)
+        self.rng = agent_rng(seed, sysid)
+        self.table = NeighbourTable(sysid, cfg.bus.staleness_s)
+        self.lifecycle = Lifecycle(cfg, sysid, steps=steps, duration_s=duration_s, no_arm=no_arm,
+                                   wait_swarm=wait_swarm, local_sensor=local_sensor is not None)
+        self.steps = steps
+        self.resend_period_s = 1.0 / cfg.setpoint.resend_hz
+        self.publish_period_s = 1.0 / cfg.bus.publish_rate_hz
+        self.counters: dict[str, int] = {"setpoints": 0, "published": 0, "publish_errors": 0, "steps": 0,
+                                         "deadline_misses": 0}
+        self.rule_v_ne = np.zeros(2)
+        self.last_sent: tuple[float, float, float] | None = None
+        self.send_times: list[float] = []  # for the benchmark: when setpoints went out
+        self.step_compute_s: list[float] = []
+        self.neighbour_ages_s: list[float] = []
+        self._seq = 0
+        self._next_send_s = 0.0
+        self._next_publish_s = 0.0
+        self._tasks: set[asyncio.Task] = set()
+        self._signals: list[str] = []
+        self._had_neighbours: bool | None = None
+        self._exit: Exit | None = None
+        bus.subscribe(self._on_payload)
+
+    # ------------------------------------------------------------------ inputs
+
+    def _on_payload(self, key: str, payload: bytes) -> None:
+        self.table.offer(key, payload, self.clock.now(), self.unix_time())
+
+    def request_stop(self, signame: str = "SIGTERM") -> None:
+        """Called from a signal handler: handled at the next tick."""
+        self._signals.append(signame)
+
+    def vehicle_state(self) -> VehicleState:
+        """The link's snapshot, with a local sensor's reading in place of the MAVLink one."""
+        state = self.link.state()
+        if self.local_sensor is not None:
+            state = dataclasses.replace(state, sensor_value=self.local_sensor.value,
+                                        sensor_time_s=self.local_sensor.time_s)
+        return state
+
+    # ------------------------------------------------------------------ the loop
+
+    async def run(self) -> int:
+        """Run the lifecycle to its end; returns the process exit status."""
+        if self.recorder is not None:
+            self.recorder.header(sysid=self.sysid, seed=self.seed, params=self.params, dt_s=self.dt_s,
+                                 config=self.cfg)
+        if self.local_sensor is not None:
+            self.local_sensor.start()
+        try:
+            now = self.clock.now()
+            self._next_send_s = self._next_publish_s = now
+            await self._handle(self.lifecycle.start(now))
+            while self._exit is None:
+                await self._tick()
+                if self._exit is not None:
+                    break
+                await self.clock.sleep(self._sleep_s())
+        finally:
+            await self._shutdown()
+        assert self._exit is not None
+        return self._exit.code
+
+    def _sleep_s(self) -> float:
+        now = self.clock.now()
+        wake = now + self.resend_period_s
+        if self.lifecycle.setpoint != "none":
+            wake = min(wake, self._next_send_s)
+        wake = min(wake, self._next_publish_s)
+        step_at = self.lifecycle.next_wake_s(now)
+        if step_at is not None:
+            wake = min(wake, step_at)
+        return max(0.0, wake - now)
+
+    async def _tick(self) -> None:
+        while self._signals and self._exit is None:
+            await self._handle(self.lifecycle.signal(self.clock.now(), self._signals.pop(0)))
+        now = self.clock.now()
+        state = self.vehicle_state()
+        ready = 1 + self.table.count_fresh(now, _READY_STATES)
+        actions = self.lifecycle.tick(Tick(now, self.unix_time(), state, ready))
+        await self._handle(actions)
+        if self._exit is not None:
+            return
+        now = self.clock.now()
+        if now >= self._next_publish_s - 1e-9:
+            self._publish(self.vehicle_state())
+            self._next_publish_s = _next_slot(self._next_publish_s, self.publish_period_s, now)
+        if self.lifecycle.setpoint != "none" and now >= self._next_send_s - 1e-9:
+            self._send_setpoint(now)
+
+    async def _handle(self, actions: list) -> None:
+        for action in actions:
+            if isinstance(action, Log):
+                self._log(action.fields)
+            elif isinstance(action, Command):
+                task = asyncio.ensure_future(self._run_command(action))
+                self._tasks.add(task)
+                task.add_done_callback(self._tasks.discard)
+            elif isinstance(action, Step):
+                await self._step(action)
+            elif isinstance(action, Exit):
+                self._exit = action
+                self._log({"event": "exit", "code": action.code, "reason": action.reason})
+        if self.lifecycle.setpoint == "none":
+            self.rule_v_ne = np.zeros(2)
+
+    def _log(self, fields: dict[str, Any]) -> None:
+        self.emit(fields)
+        if self.recorder is not None:
+            self.recorder.event({"t_s": self.clock.now(), **fields})
+
+    async def _run_command(self, cmd: Command) -> None:
+        error: str | None = None
+        try:
+            if cmd.name == "connect":
+                await self.link.open()
+                await self.link.wait_heartbeat(self.cfg.timeouts.connect_s)
+                await self.link.request_streams(self.cfg.telemetry.stream_rate_hz)
+            elif cmd.name == "reconnect":
+                await self.link.request_streams(self.cfg.telemetry.stream_rate_hz)
+            elif cmd.name == "take_control":
+                await self.link.take_control()
+            elif cmd.name == "arm":
+                await self.link.arm()
+            elif cmd.name == "disarm":
+                await self.link.disarm()
+            elif cmd.name == "takeoff":
+                await self.link.takeoff(float(cmd.arg))  # type: ignore[arg-type]
+            elif cmd.name == "set_mode":
+                await self.link.set_mode(str(cmd.arg))
+            else:  # pragma: no cover - the lifecycle only emits the names above
+                error = f"unknown command {cmd.name}"
+        except (LinkError, OSError, ValueError, asyncio.TimeoutError) as exc:
+            error = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        if self._exit is None:
+            await self._handle(self.lifecycle.command_done(cmd.id, error, self.clock.now()))
+
+    # ------------------------------------------------------------------ outputs
+
+    def _own_ned(self, state: VehicleState) -> tuple[float, float, float] | None:
+        if not all(map(math.isfinite, (state.lat_deg, state.lon_deg, state.alt_amsl_m))):
+            return None
+        return own_ned_m(state.lat_deg, state.lon_deg, state.alt_amsl_m, self.ref)
+
+    def _vertical(self, state: VehicleState) -> float:
+        if not math.isfinite(state.relative_alt_m):
+            return 0.0
+        return layer_vertical_mps(-state.relative_alt_m, -self.lifecycle.target_alt_m, self.cfg.limits)
+
+    def _send_setpoint(self, now: float) -> None:
+        mode = self.lifecycle.setpoint
+        state = self.vehicle_state()
+        if mode == "zero":
+            v = (0.0, 0.0, 0.0)
+        elif mode == "layer":
+            v = (0.0, 0.0, self._vertical(state))
+        else:
+            v = (float(self.rule_v_ne[0]), float(self.rule_v_ne[1]), self._vertical(state))
+        self.link.send_velocity_ned(*v)
+        self.last_sent = v
+        self.counters["setpoints"] += 1
+        self.send_times.append(now)
+        if len(self.send_times) > 100_000:
+            del self.send_times[:50_000]
+        self._next_send_s = _next_slot(self._next_send_s, self.resend_period_s, now)
+
+    def _publish(self, state: VehicleState) -> None:
+        own = self._own_ned(state)
+        if own is None:
+            return
+        sensor = state.sensor_value if state.sensor_value is not None and math.isfinite(state.sensor_value) else None
+        msg = StateMessage(WIRE_VERSION, self.sysid, self._seq, self.unix_time(), own[0], own[1], own[2],
+                           state.vn_mps, state.ve_mps, state.vd_mps, sensor, self.lifecycle.flight_state)
+        try:
+            self.bus.publish(encode_state(msg))
+            self._seq += 1
+            self.counters["published"] += 1
+        except BusError:
+            self.counters["publish_errors"] += 1
+
+    async def _step(self, step: Step) -> None:
+        # publish first, then let every agent woken at this instant publish too
+        self._publish(self.vehicle_state())
+        for _ in range(3):
+            await asyncio.sleep(0)
+        t0 = time.perf_counter()
+        now = self.clock.now()
+        state = self.vehicle_state()
+        own = self._own_ned(state)
+        noise = draw_noise(self.rng, 1)  # exactly once per step, used or not
+        if own is None or state.sensor_value is None:  # the lifecycle holds before this can happen
+            self.rule_v_ne = np.zeros(2)
+            return
+        brightness = self.brightness_of(state.sensor_value)
+        fresh = self.table.fresh(now)
+        others = np.array([(n.north_m, n.east_m) for n in fresh], dtype=float).reshape(-1, 2)
+        result = step_setpoint(own, brightness, others, self.params, noise, self.dt_s, self.rule_v_ne,
+                               -self.lifecycle.target_alt_m, self.cfg.limits, self.fence)
+        # the vertical of the step is computed from relative altitude, as on every resend
+        self.rule_v_ne = np.array(result.velocity_ned_mps[:2])
+        self._next_send_s = now
+        self._send_setpoint(now)
+        compute_s = time.perf_counter() - t0
+        lateness_s = now - step.scheduled_s
+        miss = lateness_s > self.resend_period_s
+        used = [n for n, u in zip(fresh, result.used_mask) if u]
+        ages = [round(n.age_s, 4) for n in used]
+        self.counters["steps"] += 1
+        self.counters["deadline_misses"] += int(miss)
+        self.step_compute_s.append(compute_s)
+        self.neighbour_ages_s.extend(n.age_s for n in used)
+        has = bool(used)
+        if not has and self._had_neighbours is not False:
+            self._log({"event": "failsafe", "kind": "no_neighbours", "action": "environment_only"})
+        self._had_neighbours = has
+        self.emit({"event": "step", "k": step.k, "steps": self.steps, "north_m": round(own[0], 3),
+                   "east_m": round(own[1], 3), "brightness": brightness, "neighbours": len(used),
+                   "neighbour_age_s": ages, "compute_s": compute_s, "deadline_miss": miss})
+        if self.recorder is not None:
+            self.recorder.step({
+                "k": step.k, "t_s": now, "unix_s": self.unix_time(),
+                "own": {"north_m": own[0], "east_m": own[1], "down_m": own[2], "lat_deg": state.lat_deg,
+                        "lon_deg": state.lon_deg, "alt_amsl_m": state.alt_amsl_m,
+                        "relative_alt_m": state.relative_alt_m, "vn_mps": state.vn_mps, "ve_mps": state.ve_mps,
+                        "vd_mps": state.vd_mps, "mode": state.mode, "position_time_s": state.position_time_s},
+                "sensor_value": state.sensor_value, "brightness": brightness,
+                "neighbours": [{"sysid": n.sysid, "north_m": n.north_m, "east_m": n.east_m, "age_s": n.age_s,
+                                "seq": n.seq, "used": bool(u)} for n, u in zip(fresh, result.used_mask)],
+                "noise": {"speed": noise.speed[0].tolist(), "heading": noise.heading[0].tolist()},
+                "displacement_m": result.displacement_ne_m.tolist(),
+                "setpoint_ned_mps": list(self.last_sent or (0.0, 0.0, 0.0)),
+                "compute_s": compute_s, "deadline_miss": miss,
+            })
+
+    async def _shutdown(self) -> None:
+        for task in list(self._tasks):
+            task.cancel()
+        for task in list(self._tasks):
+            try:
+                await task
+            except (asyncio.CancelledError, Exception):
+                pass
+        if self.local_sensor is not None:
+            await self.local_sensor.stop()
+        try:
+            await self.link.close()
+        except Exception:  # closing must never hide the exit status
+            pass
+        try:
+            self.bus.close()
+        except Exception:
+            pass
+        if self.recorder is not None:
+            self.recorder.close()
+
+
+def _next_slot(previous_s: float, period_s: float, now_s: float) -> float:
+    """The next time on a fixed-period schedule; re-anchored at now if it fell behind."""
+    nxt = previous_s + period_s
+    if nxt <= now_s - 1e-9:
+        nxt = now_s + period_s
+    return nxt
+
+
+__all__ = ["AgentRunner", "Phase"]

@@ -1,0 +1,164 @@
+"""`shiner-uav agent`: one vehicle's control loop over MAVLink and Zenoh (runs on the companion)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from shiner_uav.config import ConfigError, UsageError, config_dir
+
+DEFAULT_CONFIG = "agent.toml"
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("agent", help="fly one vehicle of the swarm (companion computer)",
+                              description=__doc__)
+    p.add_argument("--sysid", type=int, required=True, help="the vehicle's MAVLink system id (1-255)")
+    p.add_argument("--connect", required=True,
+                   help="MAVLink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/ttyX,BAUD")
+    p.add_argument("--config", default=None, help="agent TOML (default: configs/agent.toml)")
+    p.add_argument("--swarm", default="shiner", help="swarm name: Zenoh key shiner/<swarm>/state/<sysid>")
+    run_len = p.add_mutually_exclusive_group()
+    run_len.add_argument("--steps", type=int, default=None, help="rule steps to fly, then the end action")
+    run_len.add_argument("--duration", type=float, default=None, help="seconds to swarm, then the end action")
+    p.add_argument("--seed", type=int, default=0, help="random seed; noise stream is agent_rng(seed, sysid)")
+    p.add_argument("--record", default=None, metavar="DIR", help="flight record and tlog directory")
+    p.add_argument("--log-format", choices=("text", "json"), default="text", help="stdout log format")
+    p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink", help="MAVLink backend")
+    p.add_argument("--no-arm", action="store_true", help="attach to a vehicle already flying in GUIDED/OFFBOARD")
+    p.add_argument("--wait-swarm", type=int, default=1, metavar="N",
+                   help="at the layer, wait until N vehicles (self included) are ready before stepping")
+    p.add_argument("--zenoh-config", default=None, metavar="PATH", help="Zenoh JSON5 config (overrides the TOML)")
+    p.set_defaults(run=run)
+
+
+def _check_args(args: argparse.Namespace) -> None:
+    if not 1 <= args.sysid <= 255:
+        raise UsageError(f"--sysid must be 1-255, got {args.sysid}")
+    if args.steps is None and args.duration is None:
+        raise UsageError("one of --steps or --duration is required")
+    if args.steps is not None and args.steps < 1:
+        raise UsageError(f"--steps must be >= 1, got {args.steps}")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"--duration must be > 0 seconds, got {args.duration}")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    if args.wait_swarm < 1:
+        raise UsageError(f"--wait-swarm must be >= 1, got {args.wait_swarm}")
+    from shiner_uav.bus.wire import validate_swarm
+    from shiner_uav.link.base import LinkError
+    from shiner_uav.link.connstr import parse_connection
+
+    try:
+        validate_swarm(args.swarm)
+    except ValueError as exc:
+        raise UsageError(f"--swarm: {exc}") from None
+    try:
+        parse_connection(args.connect)
+    except LinkError as exc:
+        raise UsageError(f"--connect: {exc}") from None
+    if args.zenoh_config is not None:
+        from shiner_uav.bus.base import BusError
+        from shiner_uav.bus.zenoh_bus import resolve_zenoh_config
+
+        try:
+            resolve_zenoh_config(args.zenoh_config)
+        except BusError as exc:
+            raise UsageError(f"--zenoh-config: {exc}") from None
+
+
+class LogEmitter:
+    """Writes log events to stdout: one JSON object per line, or a readable text line."""
+
+    def __init__(self, sysid: int, fmt: str, stream: Any = None) -> None:
+        self.sysid = sysid
+        self.fmt = fmt
+        self.stream = stream or sys.stdout
+
+    def __call__(self, event: dict[str, Any]) -> None:
+        line = {"t": time.time(), "sysid": self.sysid, **event}
+        if self.fmt == "json":
+            text = json.dumps(line, separators=(",", ":"), default=str)
+        else:
+            text = self._text(line)
+        try:
+            self.stream.write(text + "\n")
+            self.stream.flush()
+        except (BrokenPipeError, ValueError):  # stdout gone: keep flying, stop logging
+            pass
+
+    @staticmethod
+    def _text(e: dict[str, Any]) -> str:
+        stamp = time.strftime("%H:%M:%S", time.localtime(e["t"])) + f".{int(e['t'] * 1000) % 1000:03d}"
+        head = f"{stamp} agent {e['sysid']}:"
+        kind = e.get("event")
+        if kind == "phase":
+            return f"{head} phase {e['phase']}"
+        if kind == "step":
+            return (f"{head} step {e['k'] + 1}/{e['steps'] or '-'} at ({e['north_m']:.1f}, {e['east_m']:.1f}) m "
+                    f"brightness {e['brightness']:.3g}, {e['neighbours']} neighbours, "
+                    f"compute {e['compute_s'] * 1e3:.2f} ms{' LATE' if e['deadline_miss'] else ''}")
+        if kind == "failsafe":
+            detail = f" ({e['detail']})" if e.get("detail") else ""
+            return f"{head} FAILSAFE {e['kind']}{detail}: {e['action']}"
+        if kind == "exit":
+            return f"{head} exit {e['code']}: {e['reason']}"
+        rest = {k: v for k, v in e.items() if k not in ("t", "sysid", "event")}
+        return f"{head} {kind}: {rest.get('message', rest)}"
+
+
+def run(args: argparse.Namespace) -> int:
+    _check_args(args)
+    from shiner_uav.agent.config import load_agent_config
+
+    cfg = load_agent_config(args.config or (config_dir() / DEFAULT_CONFIG))
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
+                        format=f"agent {args.sysid} %(levelname)s %(name)s: %(message)s")
+    return asyncio.run(_main(args, cfg))
+
+
+async def _main(args: argparse.Namespace, cfg: Any) -> int:
+    from shiner_uav.agent.record import FlightRecorder
+    from shiner_uav.agent.runner import AgentRunner
+    from shiner_uav.agent.sensor import LocalSensor
+    from shiner_uav.bus import open_bus
+    from shiner_uav.bus.base import BusError
+    from shiner_uav.clock import MonotonicClock
+    from shiner_uav.link import LinkError, SensorSpec, open_link
+
+    clock = MonotonicClock()
+    s = cfg.sensor
+    if s.source == "named_value":
+        spec = SensorSpec(kind="named_value", name=s.name)
+    elif s.source == "message":
+        spec = SensorSpec(kind="message", message=s.message, field=s.field)
+    else:
+        spec = SensorSpec()
+    recorder = FlightRecorder(args.record, args.sysid) if args.record else None
+    tlog = FlightRecorder.tlog_path(args.record, args.sysid) if args.record else None
+    try:
+        link = open_link(args.backend, args.connect, args.sysid, clock, spec, tlog)
+    except (LinkError, ValueError) as exc:
+        raise UsageError(f"--connect/--backend: {exc}") from None
+    zenoh_cfg = args.zenoh_config or (cfg.bus.zenoh_config or None)
+    try:
+        bus = open_bus("zenoh", args.swarm, args.sysid, config_path=zenoh_cfg)
+    except BusError as exc:
+        raise ConfigError(f"zenoh: {exc}") from None
+    local = LocalSensor(s, clock) if s.source in ("file", "command") else None
+    runner = AgentRunner(cfg, args.sysid, link, bus, clock, seed=args.seed, steps=args.steps,
+                         duration_s=args.duration, no_arm=args.no_arm, wait_swarm=args.wait_swarm,
+                         emit=LogEmitter(args.sysid, args.log_format), recorder=recorder,
+                         local_sensor=local)
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, runner.request_stop, sig.name)
+    return await runner.run()

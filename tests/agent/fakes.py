@@ -1,0 +1,219 @@
+"""Test doubles for the agent: a fake vehicle link that integrates commanded velocity exactly,
+and a driver that moves a FakeClock while letting every task run."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from typing import Callable
+
+import numpy as np
+
+from shiner_uav.clock import FakeClock
+from shiner_uav.core.geodesy import GeoPoint, ned_to_geodetic
+from shiner_uav.link.base import CommandRejected, LinkError, VehicleState
+from shiner_uav.link.modes import modes_match, normalise_mode
+
+UNIX_BASE_S = 1_700_000_000.0
+
+
+class FakeLink:
+    """A vehicle on a fake clock. Position (swarm-frame NED) is integrated exactly: between two
+    commands the velocity is constant, so each step's displacement is v * dt to float precision.
+
+    ArduPilot-like: velocity setpoints act only in the control mode while armed and flying; a
+    take-off climbs at climb_mps; LAND descends at 1 m/s and disarms on touchdown; a velocity
+    setpoint older than guid_timeout_s is zeroed (the vehicle brakes).
+    """
+
+    def __init__(self, clock: FakeClock, ref: GeoPoint, *, autopilot: str = "ardupilot",
+                 start_ned: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                 brightness: Callable[[np.ndarray], float] | None = None,
+                 armed: bool = False, mode: str | None = None, guid_timeout_s: float = 3.0,
+                 climb_mps: float = 3.0) -> None:
+        self.clock = clock
+        self.ref = ref
+        self.autopilot = autopilot
+        self.control = "OFFBOARD" if autopilot == "px4" else "GUIDED"
+        self.home_down_m = 0.0
+        self.pos = np.array(start_ned, dtype=float)
+        self.vel = np.zeros(3)
+        self.armed = armed
+        self.mode = mode or ("HOLD" if autopilot == "px4" else "STABILIZE")
+        self.brightness = brightness or (lambda ne: float(np.hypot(*ne)))
+        self.guid_timeout_s = guid_timeout_s
+        self.climb_mps = climb_mps
+        self.takeoff_target_down: float | None = None
+        self.t_last = clock.now()
+        self.last_setpoint_s: float | None = None
+        self.sent: list[tuple[float, tuple[float, float, float]]] = []
+        self.commands: list[tuple[str, object]] = []
+        self.counters: dict[str, int] = {"messages": 0, "bad_packets": 0, "wrong_sysid": 0}
+        # fault knobs
+        self.silent = False  # no heartbeat (autopilot gone)
+        self.position_frozen = False
+        self.sensor_frozen = False
+        self.gps_fix = 3
+        self.battery_pct: float | None = 80.0
+        self.reject: dict[str, int] = {}  # command name -> MAV_RESULT to refuse with
+        self._hb_time = clock.now()
+        self._pos_time = clock.now()
+        self._sensor_time = clock.now()
+        self._sensor_value = self.brightness(self.pos[:2])
+        self.opened = False
+        self.closed = False
+        self.in_air = bool(armed and -self.pos[2] > 0.5)
+
+    # -- physics -------------------------------------------------------------------
+    def _flying(self) -> bool:
+        return self.armed and self.in_air
+
+    def _advance(self) -> None:
+        now = self.clock.now()
+        dt = now - self.t_last
+        if dt <= 0:
+            return
+        if self.takeoff_target_down is not None:
+            climb_t = max(0.0, (self.pos[2] - self.takeoff_target_down) / self.climb_mps)
+            self.pos[2] -= self.climb_mps * min(dt, climb_t)
+            if dt >= climb_t:
+                self.pos[2] = self.takeoff_target_down
+                self.takeoff_target_down = None
+                self.vel[:] = 0.0
+            self.in_air = True
+        elif self.mode == "LAND" and self._flying():
+            descend_t = max(0.0, (self.home_down_m - self.pos[2]) / 1.0)
+            self.pos[2] += 1.0 * min(dt, descend_t)
+            if dt >= descend_t:
+                self.pos[2] = self.home_down_m
+                self.in_air = False
+                self.armed = False
+        elif self._flying() and modes_match(self.autopilot, self.control, self.mode):
+            # the velocity target times out: brake at the timeout instant
+            active = dt
+            if self.last_setpoint_s is not None:
+                remaining = self.last_setpoint_s + self.guid_timeout_s - self.t_last
+                active = max(0.0, min(dt, remaining))
+            self.pos += self.vel * active
+            if active < dt:
+                self.vel[:] = 0.0
+        self.t_last = now
+        if not self.position_frozen:
+            self._pos_time = now
+        if not self.sensor_frozen:
+            self._sensor_time = now
+            self._sensor_value = self.brightness(self.pos[:2])
+        if not self.silent:
+            self._hb_time = now
+
+    # -- VehicleLink ----------------------------------------------------------------
+    async def open(self) -> None:
+        self.opened = True
+
+    async def wait_heartbeat(self, timeout_s: float) -> None:
+        if self.silent:
+            await self.clock.sleep(timeout_s)
+            raise LinkError("no HEARTBEAT")
+
+    async def request_streams(self, rate_hz: float) -> None:
+        self.commands.append(("request_streams", rate_hz))
+
+    def state(self) -> VehicleState:
+        self._advance()
+        if self.position_frozen:
+            pos = getattr(self, "_frozen_pos", None)
+            if pos is None:
+                self._frozen_pos = pos = self.pos.copy()
+        else:
+            self._frozen_pos = None
+            pos = self.pos
+        lat, lon, alt = ned_to_geodetic(pos[0], pos[1], pos[2], self.ref)
+        return VehicleState(
+            heartbeat_time_s=self._hb_time, autopilot=self.autopilot, mode=self.mode, armed=self.armed,
+            in_air=self.in_air, gps_fix_type=self.gps_fix, position_time_s=self._pos_time,
+            lat_deg=float(lat), lon_deg=float(lon), alt_amsl_m=float(alt),
+            relative_alt_m=float(self.home_down_m - pos[2]),
+            vn_mps=float(self.vel[0]), ve_mps=float(self.vel[1]), vd_mps=float(self.vel[2]),
+            battery_remaining_pct=self.battery_pct, battery_voltage_v=15.0,
+            sensor_value=self._sensor_value, sensor_time_s=self._sensor_time)
+
+    async def _command(self, name: str, arg: object = None) -> None:
+        self._advance()
+        self.commands.append((name, arg))
+        await asyncio.sleep(0)
+        if self.silent:
+            raise CommandRejected(0, -1, f"{name}: no answer")
+        if name in self.reject:
+            raise CommandRejected(0, self.reject[name], name)
+
+    async def take_control(self) -> None:
+        await self._command("take_control")
+        self.mode = self.control
+
+    async def set_mode(self, mode: str) -> None:
+        await self._command("set_mode", mode)
+        mode = normalise_mode(mode)
+        if mode == "HOLD" and self.autopilot != "px4":
+            mode = "LOITER"
+        self.set_mode_by_pilot(mode)
+
+    def set_mode_by_pilot(self, mode: str) -> None:
+        """Someone else (an RC pilot, a GCS) switches the mode."""
+        self._advance()
+        self.mode = mode
+        self.vel[:] = 0.0
+        if mode != "LAND":
+            self.takeoff_target_down = None
+
+    async def arm(self) -> None:
+        await self._command("arm")
+        self.armed = True
+
+    async def disarm(self) -> None:
+        await self._command("disarm")
+        self.armed = False
+
+    async def takeoff(self, relative_alt_m: float) -> None:
+        await self._command("takeoff", relative_alt_m)
+        if not (self.armed and modes_match(self.autopilot, self.control, self.mode)):
+            raise CommandRejected(22, 4, "takeoff")
+        self.takeoff_target_down = self.home_down_m - relative_alt_m
+        self.in_air = True
+
+    def send_velocity_ned(self, vn_mps: float, ve_mps: float, vd_mps: float) -> None:
+        self._advance()
+        self.sent.append((self.clock.now(), (vn_mps, ve_mps, vd_mps)))
+        if not modes_match(self.autopilot, self.control, self.mode):
+            return  # ignored outside the control mode (ArduPilot: silently)
+        self.last_setpoint_s = self.clock.now()
+        if self.takeoff_target_down is not None:
+            return
+        if self.armed and (self.in_air or vd_mps < 0):
+            self.in_air = True
+            self.vel = np.array([vn_mps, ve_mps, vd_mps], dtype=float)
+
+    async def close(self) -> None:
+        self.closed = True
+
+
+async def drive(clock: FakeClock, seconds: float, tick_s: float = 0.01, until: Callable[[], bool] | None = None,
+                yields: int = 30) -> None:
+    """Advance the fake clock in ticks, letting every task run to quiescence between ticks."""
+    end = clock.now() + seconds
+    while clock.now() < end - 1e-12:
+        for _ in range(yields):
+            await asyncio.sleep(0)
+        if until is not None and until():
+            return
+        clock.advance(min(tick_s, end - clock.now()))
+    for _ in range(yields):
+        await asyncio.sleep(0)
+
+
+def unix_of(clock: FakeClock) -> Callable[[], float]:
+    """A unix clock that moves with the fake clock."""
+    return lambda: UNIX_BASE_S + clock.now()
+
+
+def close_to(a: float, b: float, tol: float = 1e-6) -> bool:
+    return math.isclose(a, b, abs_tol=tol)
