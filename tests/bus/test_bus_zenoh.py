@@ -340,3 +340,47 @@ def test_explicit_loop_and_a_closed_loop_are_harmless():
             b.close()
 
     asyncio.run(publish_until_heard())
+
+
+def test_monitor_hears_a_publisher_and_never_publishes():
+    import json
+
+    swarm = unique_swarm()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "shiner_uav.bus", "--swarm", swarm, "--duration", "2.5", "--interval", "0.5", "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        async def main():
+            bus = ZenohBus(swarm, 7)
+            heard: list[str] = []
+            bus.subscribe(lambda k, p: heard.append(k))
+            try:
+                deadline = time.monotonic() + 5
+                seq = 0
+                while proc.poll() is None and time.monotonic() < deadline:
+                    seq += 1
+                    bus.publish(state(7, seq))
+                    await asyncio.sleep(0.05)
+            finally:
+                bus.close()
+            assert heard == []  # the monitor is listen-only
+
+        asyncio.run(main())
+        out, err = proc.communicate(timeout=10)
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
+    assert proc.returncode == 0, err
+    reports = [json.loads(line) for line in out.splitlines()]
+    assert any(n["sysid"] == 7 and n["flight_state"] == "SWARMING" for r in reports for n in r["neighbours"])
+
+
+def test_monitor_bad_arguments_are_one_line_errors():
+    result = subprocess.run([sys.executable, "-m", "shiner_uav.bus", "--swarm", "a/b"],
+                            capture_output=True, text=True, timeout=30)
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1 and "invalid swarm name" in result.stderr
+    result = subprocess.run([sys.executable, "-m", "shiner_uav.bus", "--swarm", "ok", "--zenoh-config", "nope"],
+                            capture_output=True, text=True, timeout=30)
+    assert result.returncode == 2 and "unknown Zenoh profile 'nope'" in result.stderr
