@@ -30,7 +30,7 @@ class FakeLink:
                  start_ned: tuple[float, float, float] = (0.0, 0.0, 0.0),
                  brightness: Callable[[np.ndarray], float] | None = None,
                  armed: bool = False, mode: str | None = None, guid_timeout_s: float = 3.0,
-                 climb_mps: float = 3.0) -> None:
+                 climb_mps: float = 3.0, gps_fix: int = 3) -> None:
         self.clock = clock
         self.ref = ref
         self.autopilot = autopilot
@@ -53,7 +53,7 @@ class FakeLink:
         self.silent = False  # no heartbeat (autopilot gone)
         self.position_frozen = False
         self.sensor_frozen = False
-        self.gps_fix = 3
+        self.gps_fix = gps_fix
         self.battery_pct: float | None = 80.0
         self.reject: dict[str, int] = {}  # command name -> MAV_RESULT to refuse with
         self._hb_time = clock.now()

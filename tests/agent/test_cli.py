@@ -1,0 +1,55 @@
+"""`shiner-uav agent` command line: a bad flag or config is one line naming it, exit 2."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+BASE = ["--sysid", "3", "--connect", "udpout:127.0.0.1:17990", "--steps", "3"]
+
+
+def _agent(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "shiner_uav.cli", "agent", *args], capture_output=True,
+                          text=True, timeout=30)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--sysid", "0", "--connect", "udpout:127.0.0.1:17990", "--steps", "3"], "--sysid"),
+    (["--sysid", "x", "--connect", "udpout:127.0.0.1:17990", "--steps", "3"], "--sysid"),
+    (["--sysid", "3", "--connect", "carrier-pigeon", "--steps", "3"], "--connect"),
+    (["--sysid", "3", "--connect", "udpout:127.0.0.1:99999", "--steps", "3"], "--connect"),
+    (["--sysid", "3", "--connect", "udpout:127.0.0.1:17990"], "--steps or --duration"),
+    ([*BASE, "--duration", "5"], "--duration"),
+    ([*BASE, "--log-format", "xml"], "--log-format"),
+    ([*BASE, "--backend", "dronekit"], "--backend"),
+    ([*BASE, "--wait-swarm", "0"], "--wait-swarm"),
+    ([*BASE, "--swarm", "a/b"], "--swarm"),
+    ([*BASE, "--zenoh-config", "/nonexistent/zenoh.json5"], "--zenoh-config"),
+    ([*BASE, "--config", "/nonexistent/agent.toml"], "not found"),
+    (["--sysid", "3", "--connect", "udpout:127.0.0.1:17990", "--steps", "-2"], "--steps"),
+])
+def test_bad_flag_is_one_line_naming_it(args, needle):
+    res = _agent(*args)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], res.stderr
+    assert "Traceback" not in res.stderr
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("[reference]\nlat_deg = 1.0\nlon_deg = 2.0\n", "rule"),
+    ("[reference]\nlat_deg = 1.0\nlon_deg = 2.0\n[rule]\nc1 = 0.1\nc2_m = 1\nradius_m = 1\nweight = 1\n"
+     "spacing_m = 1\n[fence]\nkind = 'square'\n", "kind"),
+    ("this is = not toml [", "malformed TOML"),
+    ("[reference]\nlat_deg = 1.0\nlon_deg = 2.0\n[rule]\nc1 = 0.1\nc2_m = 1\nradius_m = 1\nweight = 1\n"
+     "spacing_m = 1\n[setpoint]\nresend_hz = 1\n", "resend_hz"),
+])
+def test_bad_config_is_one_line_naming_the_key(tmp_path, text, needle):
+    path = tmp_path / "agent.toml"
+    path.write_text(text)
+    res = _agent(*BASE, "--config", str(path))
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and str(path) in lines[0], res.stderr
