@@ -116,7 +116,7 @@ class PymavlinkLink:
         self.stream_timeout_s = stream_timeout_s
         self.counters: dict[str, int] = {
             "messages": 0, "bad_packets": 0, "wrong_sysid": 0, "other_component": 0,
-            "ack_not_for_us": 0, "sent": 0, "send_dropped": 0,
+            "ack_not_for_us": 0, "sent": 0, "send_dropped": 0, "setpoints": 0,
         }
         self.mav = mavlink2.MAVLink(_Sink(self._write), srcSystem=self.sysid, srcComponent=OWN_COMPONENT)
         self.mav.robust_parsing = True
@@ -239,6 +239,7 @@ class PymavlinkLink:
             self.time_boot_ms(), self.sysid, AUTOPILOT_COMPONENT, mavlink2.MAV_FRAME_LOCAL_NED,
             TYPE_MASK_VELOCITY, 0.0, 0.0, 0.0, float(vn_mps), float(ve_mps), float(vd_mps),
             0.0, 0.0, 0.0, 0.0, 0.0))
+        self.counters["setpoints"] += 1
 
     # ---------------------------------------------------------------- input
     def _on_data(self, data: bytes, datagram: bool) -> None:

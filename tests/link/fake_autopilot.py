@@ -52,6 +52,7 @@ class FakeAutopilot(asyncio.DatagramProtocol):
         self.commands: list[Any] = []
         self.intervals: dict[int, float] = {}  # message id -> interval s
         self.data_streams: dict[int, int] = {}  # group -> rate Hz
+        self.params: dict[str, float] = {}
         self.armed = False
         self.landed = True
         self.rel_alt_m = 0.0
@@ -182,6 +183,11 @@ class FakeAutopilot(asyncio.DatagramProtocol):
             self.velocity = (msg.vx, msg.vy, msg.vz)
         elif mtype == "REQUEST_DATA_STREAM":
             self.data_streams[msg.req_stream_id] = msg.req_message_rate if msg.start_stop else 0
+        elif mtype == "PARAM_SET":
+            name = msg.param_id.rstrip("\x00")
+            self.params[name] = msg.param_value
+            self.send(mavlink2.MAVLink_param_value_message(name.encode(), msg.param_value, msg.param_type,
+                                                           len(self.params), 0))
         elif mtype == "COMMAND_LONG":
             self.commands.append(msg)
             self._command(msg)
@@ -217,6 +223,13 @@ class FakeAutopilot(asyncio.DatagramProtocol):
                 self.ack(cmd, mavlink2.MAV_RESULT_FAILED, msg)
                 return
             self.landed = False
+            self.ack(cmd, ACCEPTED, msg)
+        elif cmd in (mavlink2.MAV_CMD_NAV_LAND, mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH):
+            land = cmd == mavlink2.MAV_CMD_NAV_LAND
+            if self.cfg.flavour == "px4":
+                self.custom_mode = modes.px4_custom_mode(modes.PX4_MAIN_AUTO, 6 if land else 5)
+            else:
+                self.custom_mode = modes.ARDUCOPTER_NUMBERS["LAND" if land else "RTL"]
             self.ack(cmd, ACCEPTED, msg)
         else:
             self.ack(cmd, mavlink2.MAV_RESULT_UNSUPPORTED, msg)
