@@ -53,3 +53,13 @@ def test_bad_config_is_one_line_naming_the_key(tmp_path, text, needle):
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0] and str(path) in lines[0], res.stderr
+
+
+def test_systemd_unit_template_runs_the_agent_per_sysid():
+    from shiner_uav.config import config_dir
+
+    text = (config_dir() / "systemd" / "shiner-uav-agent@.service").read_text()
+    assert "--sysid %i" in text and "shiner-uav agent" in text.replace("/opt/shiner-uav/venv/bin/", "")
+    assert "Restart=on-failure" in text and "StandardOutput=journal" in text
+    assert "RestartPreventExitStatus=2 3 4 5" in text  # never take off again after a failsafe landing
+    assert "--log-format json" in text
