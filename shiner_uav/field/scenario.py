@@ -26,7 +26,7 @@ class _Struct(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
     pass
 
 
-class Layout(_Struct):
+class Layout(_Struct, kw_only=True):
     """Spawn positions: `uniform` in a box (north_m x east_m, drawn with `seed`), or `explicit` rows.
 
     min_separation_m: uniform draws are redrawn until every pair is at least this far apart
@@ -77,7 +77,7 @@ class Layout(_Struct):
         return out
 
 
-class MockSettings(_Struct):
+class MockSettings(_Struct, kw_only=True):
     """How the mock vehicles run: processes, autopilot parameters, sensor and record rates, faults.
 
     faults: a table written verbatim as the mock's --faults TOML file (mock_vehicle's format).
@@ -95,7 +95,7 @@ class MockSettings(_Struct):
             raise ValueError(f"`processes` must be >= 1, got {self.processes}")
 
 
-class ExpectedFault(_Struct):
+class ExpectedFault(_Struct, kw_only=True):
     """A vehicle whose failsafes (of `kinds`; empty: any) and guided timeouts are expected."""
 
     sysid: int
@@ -103,7 +103,7 @@ class ExpectedFault(_Struct):
     guided_timeouts: bool = True
 
 
-class FaultPlan(_Struct):
+class FaultPlan(_Struct, kw_only=True):
     """Faults the orchestrator injects itself, and the consequences that are expected.
 
     kill_sysid / kill_at_step: SIGKILL that vehicle's agent once it reports that step; the
@@ -134,7 +134,7 @@ class FaultPlan(_Struct):
         return any(e.sysid == sysid and e.guided_timeouts for e in self.expected)
 
 
-class FieldTimeouts(_Struct):
+class FieldTimeouts(_Struct, kw_only=True):
     """Orchestrator timeouts (s): mock readiness, all airborne, landing after the last step, SIGTERM grace."""
 
     ready_s: float = 20.0
@@ -146,7 +146,7 @@ class FieldTimeouts(_Struct):
         require_positive(self, "ready_s", "takeoff_s", "landing_s", "grace_s")
 
 
-class FieldScenario(_Struct):
+class FieldScenario(_Struct, kw_only=True):
     """One field-test scenario as written in configs/field/NAME.toml."""
 
     description: str = ""

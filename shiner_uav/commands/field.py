@@ -1,0 +1,78 @@
+"""`shiner-uav field`: fly a whole swarm of mock vehicles, one agent process each, and report."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from shiner_uav.config import UsageError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "field", help="multi-vehicle mock field test: mock vehicles + one agent process per vehicle",
+        description=__doc__,
+    )
+    p.add_argument("--scenario", default="quick", help="NAME (configs/field/NAME.toml) or PATH (default quick)")
+    p.add_argument("--vehicles", type=int, help="number of vehicles (default: the scenario's)")
+    p.add_argument("--steps", type=int, help="rule steps T (default: the scenario's)")
+    p.add_argument("--out", type=Path, help="output directory (default field-out/<scenario>)")
+    p.add_argument("--json", action="store_true", help="print the summary JSON alone on stdout (progress on stderr)")
+    p.add_argument("--seed", type=int, help="agents' and mocks' seed (default: the scenario's)")
+    p.add_argument("--autopilot", choices=("ardupilot", "px4"), help="mock autopilot flavour")
+    p.add_argument("--backend", choices=("pymavlink", "mavsdk"), help="agents' MAVLink backend")
+    p.add_argument("--mock-processes", type=int, help="run the mock vehicles in K processes")
+    p.add_argument("--base-port", type=int, default=0,
+                   help="first UDP port (vehicle i uses P+i-1, its GCS link P+N+i-1); default: a free block")
+    p.add_argument("--animate", action="store_true", help="also write swarm.gif")
+    p.add_argument("--progress", action="store_true", help="live progress even when not on a terminal")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from shiner_uav.field.orchestrator import FieldOptions
+    from shiner_uav.field.run import run_field
+    from shiner_uav.field.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    spec = scenario.spec
+    for flag, value, low in (("--vehicles", args.vehicles, 1), ("--steps", args.steps, 1),
+                             ("--mock-processes", args.mock_processes, 1), ("--base-port", args.base_port, 0)):
+        if value is not None and value < low:
+            raise UsageError(f"{flag} must be >= {low}, got {value}")
+    vehicles = args.vehicles or spec.vehicles
+    if args.base_port and not 1024 <= args.base_port <= 65535 - 2 * vehicles:
+        raise UsageError(f"--base-port {args.base_port} leaves no room for {2 * vehicles} ports")
+    if spec.faults.kill_sysid > vehicles or any(e.sysid > vehicles for e in spec.faults.expected):
+        raise UsageError(f"--vehicles {vehicles}: the scenario's faults name a vehicle beyond that")
+    spec.layout.positions(vehicles)  # fails early if the layout cannot hold them
+    out = args.out or Path("field-out") / scenario.name
+    stream = sys.stderr if args.json else sys.stdout
+    if args.quiet:
+        mode = "off"
+    elif args.progress or stream.isatty():
+        mode = "live"
+    else:
+        mode = "plain"
+    opts = FieldOptions(
+        out=out, vehicles=vehicles, steps=args.steps or spec.steps,
+        seed=spec.seed if args.seed is None else args.seed,
+        autopilot=args.autopilot or spec.autopilot, backend=args.backend or spec.backend,
+        mock_processes=args.mock_processes or spec.mock.processes, base_port=args.base_port,
+        progress=mode, progress_stream=stream,
+    )
+    summary = run_field(scenario, opts, animate=args.animate)
+    if args.json:
+        from shiner_uav.field.orchestrator import jsonable
+
+        print(json.dumps(jsonable(summary), indent=2, allow_nan=False))
+    else:
+        print(f"summary: {out / 'summary.json'}  report: {out / 'report.md'}")
+    if summary["exit_code"] != 0:
+        print(f"shiner-uav field: {summary['exit_reason']}", file=sys.stderr)
+    else:
+        print(f"shiner-uav field: {summary['exit_reason']}", file=sys.stderr if args.json else sys.stdout)
+    return int(summary["exit_code"])

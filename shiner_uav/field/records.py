@@ -1,0 +1,287 @@
+"""What the field test learns while it runs: agents' JSON log events, mock autopilot events, ground truth.
+
+`FieldState` folds the agents' `--log-format json` lines and the mock's
+`--events` lines into per-vehicle tracks (the live progress reads it, the
+summary is computed from it). `Truth` is the mock's `--record` CSV: the
+vehicles' true positions, relative to the swarm origin, in metres.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+AUTOPILOT_TIMEOUT_EVENTS = ("guided_timeout", "offboard_loss")
+"""Mock events meaning: the autopilot's own setpoint timeout fired (ArduPilot GUIDED, PX4 OFFBOARD)."""
+
+AUTOPILOT_FAILSAFE_EVENTS = ("fence_breach", "battery_low", "battery_critical", "gcs_heartbeat_lost", "died",
+                             "ekf_failsafe", "radio_failsafe", "crash")
+"""Mock events reported as failsafes in the summary (beside the setpoint timeouts)."""
+
+SWARM_PHASES = ("ready", "swarming")
+AIR_PHASES = ("takeoff", "ready", "swarming", "ending", "hold", "failsafe")
+END_PHASES = ("ending", "landing", "done")
+
+
+@dataclass
+class StepSample:
+    """One `step` event of one agent (position before the step's move)."""
+
+    k: int
+    t: float
+    north_m: float
+    east_m: float
+    brightness: float
+    neighbours: int
+    deadline_miss: bool
+    compute_s: float
+
+
+@dataclass
+class AgentTrack:
+    """Everything one agent said about itself, in order."""
+
+    sysid: int
+    phase: str = "starting"
+    phase_times: dict[str, float] = field(default_factory=dict)
+    steps: list[StepSample] = field(default_factory=list)
+    neighbour_ages_s: list[float] = field(default_factory=list)
+    failsafes: list[dict[str, Any]] = field(default_factory=list)
+    exit_code: int | None = None  # from the agent's own "exit" event
+    exit_reason: str = ""
+    process_code: int | None = None  # the process's exit status
+    bad_lines: int = 0
+
+    @property
+    def last_step(self) -> StepSample | None:
+        return self.steps[-1] if self.steps else None
+
+    @property
+    def deadline_misses(self) -> int:
+        return sum(1 for s in self.steps if s.deadline_miss)
+
+
+@dataclass
+class FieldState:
+    """All tracks, the mock's events, and the orchestrator's own phase."""
+
+    sysids: list[int]
+    steps: int
+    phase: str = "starting mocks"
+    started_unix: float = field(default_factory=time.time)
+    tracks: dict[int, AgentTrack] = field(default_factory=dict)
+    mock_events: list[dict[str, Any]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # orchestrator actions worth reporting
+
+    def __post_init__(self) -> None:
+        for i in self.sysids:
+            self.tracks.setdefault(i, AgentTrack(sysid=i))
+
+    # -- agents ---------------------------------------------------------------------------
+    def agent_line(self, sysid: int, line: str) -> dict[str, Any] | None:
+        """Fold one stdout line of agent `sysid`; the parsed event (None if not JSON)."""
+        track = self.tracks[sysid]
+        try:
+            ev = json.loads(line)
+        except ValueError:
+            track.bad_lines += 1
+            return None
+        if not isinstance(ev, dict):
+            track.bad_lines += 1
+            return None
+        kind = ev.get("event")
+        t = float(ev.get("t", time.time()))
+        if kind == "phase":
+            track.phase = str(ev.get("phase", "?"))
+            track.phase_times.setdefault(track.phase, t)
+        elif kind == "step":
+            try:
+                track.steps.append(StepSample(
+                    k=int(ev["k"]), t=t, north_m=float(ev["north_m"]), east_m=float(ev["east_m"]),
+                    brightness=float(ev.get("brightness", float("nan"))),
+                    neighbours=int(ev.get("neighbours", 0)),
+                    deadline_miss=bool(ev.get("deadline_miss", False)),
+                    compute_s=float(ev.get("compute_s", 0.0)),
+                ))
+            except (KeyError, TypeError, ValueError):
+                track.bad_lines += 1
+                return ev
+            track.neighbour_ages_s.extend(float(a) for a in ev.get("neighbour_age_s", ()) or ())
+            if track.phase not in ("swarming",):
+                track.phase = "swarming"
+                track.phase_times.setdefault("swarming", t)
+        elif kind == "failsafe":
+            track.failsafes.append({"sysid": sysid, "source": "agent", "kind": str(ev.get("kind", "?")),
+                                    "action": str(ev.get("action", "")), "t": t})
+        elif kind == "exit":
+            track.exit_code = int(ev.get("code", -1))
+            track.exit_reason = str(ev.get("reason", ""))
+        return ev
+
+    # -- mock -------------------------------------------------------------------------------
+    def mock_line(self, line: str) -> dict[str, Any] | None:
+        """Fold one line of a mock's --events file."""
+        try:
+            ev = json.loads(line)
+        except ValueError:
+            return None
+        if isinstance(ev, dict) and "event" in ev:
+            self.mock_events.append(ev)
+            return ev
+        return None
+
+    def events_of(self, names: Iterable[str]) -> list[dict[str, Any]]:
+        wanted = set(names)
+        return [e for e in self.mock_events if e.get("event") in wanted]
+
+    def guided_timeouts(self) -> list[dict[str, Any]]:
+        return self.events_of(AUTOPILOT_TIMEOUT_EVENTS)
+
+    def armed_sysids(self) -> set[int]:
+        """Vehicles whose last arm/disarm event is an arm."""
+        armed: dict[int, bool] = {}
+        for e in self.events_of(("arm", "disarm")):
+            armed[int(e.get("sysid", 0))] = e["event"] == "arm"
+        return {i for i, a in armed.items() if a}
+
+    # -- views --------------------------------------------------------------------------------
+    def failsafes(self) -> list[dict[str, Any]]:
+        """Agent failsafes and autopilot failsafes, in time order."""
+        out = [f for t in self.tracks.values() for f in t.failsafes]
+        for e in self.events_of(AUTOPILOT_FAILSAFE_EVENTS):
+            item = {"sysid": int(e.get("sysid", 0)), "source": "autopilot", "kind": e["event"],
+                    "t": float(e.get("time_s", 0.0))}
+            item.update({k: v for k, v in e.items() if k not in ("sysid", "event", "time_s")})
+            out.append(item)
+        return sorted(out, key=lambda f: (f.get("source") != "agent", f.get("t", 0.0)))
+
+    def phase_count(self, phases: Iterable[str]) -> int:
+        wanted = set(phases)
+        return sum(1 for t in self.tracks.values() if t.phase in wanted)
+
+    def current_step(self) -> int:
+        """The lowest step a running agent has reported (0 before the first; the last one after all ended)."""
+        live = [t.last_step.k for t in self.tracks.values() if t.last_step is not None and t.exit_code is None]
+        if live:
+            return min(live)
+        done = [t.last_step.k + 1 for t in self.tracks.values() if t.last_step is not None]
+        return max(done) if done else 0
+
+    def latest_positions(self) -> np.ndarray:
+        """(n, 2) last reported positions of the agents that have stepped."""
+        pts = [(t.last_step.north_m, t.last_step.east_m) for t in self.tracks.values() if t.last_step]
+        return np.array(pts, dtype=float).reshape(-1, 2)
+
+    def neighbours_now(self) -> list[int]:
+        return [t.last_step.neighbours for t in self.tracks.values() if t.last_step]
+
+
+@dataclass(frozen=True)
+class Truth:
+    """The mock's ground-truth record: one row per vehicle per record tick."""
+
+    time_s: np.ndarray
+    sysid: np.ndarray
+    north_m: np.ndarray
+    east_m: np.ndarray
+    down_m: np.ndarray
+    armed: np.ndarray
+    mode: np.ndarray
+
+    @property
+    def sysids(self) -> list[int]:
+        return sorted(int(i) for i in np.unique(self.sysid))
+
+    def track(self, sysid: int) -> tuple[np.ndarray, np.ndarray]:
+        """(times, (n, 3) north/east/down) of one vehicle, time-sorted."""
+        sel = self.sysid == sysid
+        order = np.argsort(self.time_s[sel], kind="stable")
+        pts = np.stack([self.north_m[sel], self.east_m[sel], self.down_m[sel]], axis=-1)
+        return self.time_s[sel][order], pts[order]
+
+    def positions_at(self, sysids: list[int], times_s: np.ndarray) -> np.ndarray:
+        """(len(times), len(sysids), 2) north/east of each vehicle at each time (linear in time; NaN outside)."""
+        times_s = np.asarray(times_s, dtype=float)
+        out = np.full((len(times_s), len(sysids), 2), np.nan)
+        for j, i in enumerate(sysids):
+            t, pts = self.track(i)
+            if len(t) == 0:
+                continue
+            for c in range(2):
+                out[:, j, c] = np.interp(times_s, t, pts[:, c], left=np.nan, right=np.nan)
+        return out
+
+    def final_state(self, sysid: int) -> tuple[bool, float] | None:
+        """(armed, height above the origin in m) in the vehicle's last row, or None if absent."""
+        sel = np.flatnonzero(self.sysid == sysid)
+        if len(sel) == 0:
+            return None
+        last = sel[np.argmax(self.time_s[sel])]
+        return bool(self.armed[last]), float(-self.down_m[last])
+
+
+def _truthy(text: str) -> bool:
+    return text.strip().lower() in ("1", "true", "yes", "armed")
+
+
+def load_truth(paths: Iterable[Path]) -> Truth:
+    """Read one or more mock --record CSV files (columns per the contract) into one Truth."""
+    cols: dict[str, list[Any]] = {k: [] for k in ("time_s", "sysid", "north_m", "east_m", "down_m", "armed", "mode")}
+    for path in paths:
+        if not Path(path).is_file():
+            continue
+        with open(path, newline="") as fh:
+            for row in csv.DictReader(fh):
+                try:
+                    cols["time_s"].append(float(row["time_s"]))
+                    cols["sysid"].append(int(row["sysid"]))
+                    cols["north_m"].append(float(row["north_m"]))
+                    cols["east_m"].append(float(row["east_m"]))
+                    cols["down_m"].append(float(row["down_m"]))
+                    cols["armed"].append(_truthy(row.get("armed", "0")))
+                    cols["mode"].append(row.get("mode", ""))
+                except (KeyError, TypeError, ValueError):
+                    continue  # a torn last line of a killed process
+    return Truth(
+        time_s=np.array(cols["time_s"], dtype=float), sysid=np.array(cols["sysid"], dtype=int),
+        north_m=np.array(cols["north_m"], dtype=float), east_m=np.array(cols["east_m"], dtype=float),
+        down_m=np.array(cols["down_m"], dtype=float), armed=np.array(cols["armed"], dtype=bool),
+        mode=np.array(cols["mode"], dtype=object),
+    )
+
+
+def step_positions(state: FieldState, steps: int) -> np.ndarray:
+    """(steps, N, 2) positions the agents reported at the start of steps 0..steps-1 (NaN if missing)."""
+    out = np.full((steps, len(state.sysids), 2), np.nan)
+    for j, i in enumerate(state.sysids):
+        for s in state.tracks[i].steps:
+            if 0 <= s.k < steps:
+                out[s.k, j] = (s.north_m, s.east_m)
+    return out
+
+
+def step_times_unix(state: FieldState, steps: int, dt_s: float) -> np.ndarray:
+    """(steps + 1,) unix time of the start of each step (median over agents), and the end of the last."""
+    times = np.full(steps + 1, np.nan)
+    per_k: dict[int, list[float]] = {}
+    for t in state.tracks.values():
+        for s in t.steps:
+            per_k.setdefault(s.k, []).append(s.t)
+    for k, ts in per_k.items():
+        if 0 <= k < steps:
+            times[k] = float(np.median(ts))
+    known = np.flatnonzero(np.isfinite(times[:steps]))
+    if len(known) == 0:
+        return times
+    # fill gaps (and the end of the last step) on the nominal grid from the nearest known step
+    for k in range(steps + 1):
+        if not np.isfinite(times[k]):
+            near = known[np.argmin(np.abs(known - k))]
+            times[k] = times[near] + (k - near) * dt_s
+    return times

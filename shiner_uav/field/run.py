@@ -1,0 +1,67 @@
+"""One field test from start to report: fly, then analyse, compare with the simulator, write --out."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from typing import Any
+
+import numpy as np
+
+from shiner_uav.field.analysis import Convergence, Envelope, field_convergence, sim_envelope, truth_offset_s
+from shiner_uav.field.orchestrator import FieldOptions, Orchestrator, RunResult, write_json
+from shiner_uav.field.progress import Progress
+from shiner_uav.field.records import Truth, load_truth, step_times_unix
+from shiner_uav.field.report import animation_gif, convergence_png, report_md, snapshots_png, tracks_png
+from shiner_uav.field.scenario import Scenario
+from shiner_uav.field.summary import build_summary
+
+
+def analyse(scenario: Scenario, opts: FieldOptions, result: RunResult) -> tuple[Truth, Convergence, Envelope | None]:
+    """Ground truth, the flown convergence curve and the simulator's envelope from the same start."""
+    spec = scenario.spec
+    truth = load_truth(result.truth_paths)
+    radii = sorted(set(list(spec.radii_m) + [spec.rule.radius_m]))
+    darkest = np.asarray(scenario.field.darkest_ne_m, dtype=float)
+    conv = field_convergence(result.state, truth, darkest, spec.rule.dt_s, radii)
+    env = None
+    start = conv.positions_m[0]
+    if opts.steps > 0 and np.isfinite(start).any():
+        start = np.where(np.isfinite(start), start, result.spawn_ne_m)
+        env = sim_envelope(scenario.field, spec.rule.params(), start, opts.steps, result.state.sysids,
+                           opts.seed, spec.envelope_seeds, radii)
+    return truth, conv, env
+
+
+def run_field(scenario: Scenario, opts: FieldOptions, animate: bool = False) -> dict[str, Any]:
+    """Fly the scenario, write every output into opts.out, and return the summary."""
+    opts.out.mkdir(parents=True, exist_ok=True)
+    with Progress(opts.progress, opts.progress_stream, f"shiner-uav field {scenario.name}") as progress:
+        orch = Orchestrator(scenario, opts)
+        result = asyncio.run(orch.run(progress))
+        progress.note(f"flight over after {result.timings.get('wall_s', 0):.1f} s; analysing")
+    t0 = time.monotonic()
+    truth, conv, env = analyse(scenario, opts, result)
+    summary = build_summary(scenario, opts, result, truth, conv, env)
+    images = []
+    if np.isfinite(conv.positions_m).any():
+        snapshots_png(opts.out / "snapshots.png", scenario, conv)
+        convergence_png(opts.out / "convergence.png", scenario, conv, env)
+        images += ["snapshots.png", "convergence.png"]
+    if len(truth.time_s):
+        tracks_png(opts.out / "tracks.png", scenario, truth)
+        images.append("tracks.png")
+    offset = truth_offset_s(result.state, truth) if len(truth.time_s) else None
+    if animate and offset is not None and len(truth.time_s):
+        times = step_times_unix(result.state, opts.steps, scenario.spec.rule.dt_s)
+        t_end = float(truth.time_s.max()) + offset
+        t_start = float(times[0]) - 10.0 if np.isfinite(times[0]) else float(truth.time_s.min()) + offset
+        frame_s = max(0.5, (t_end - t_start) / 300)
+        animation_gif(opts.out / "swarm.gif", scenario, truth, offset, t_start, t_end, frame_s=frame_s)
+        images.append("swarm.gif")
+    summary["timings_s"]["analysis_s"] = time.monotonic() - t0
+    summary["out"] = str(opts.out)
+    write_json(opts.out / "summary.json", summary)
+    report_md(opts.out / "report.md", scenario, summary, images)
+    return summary
+

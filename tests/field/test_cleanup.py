@@ -1,0 +1,157 @@
+"""No orphans, ever: children are stopped on a death, on Ctrl-C, and die with a SIGKILLed orchestrator."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from shiner_uav.field.procs import Supervisor
+from shiner_uav.field.run import run_field
+from shiner_uav.field.scenario import load_scenario
+
+from .conftest import HERE, stand_in_options
+
+DRIVER = HERE / "drive_stand_ins.py"
+
+
+def _alive(pids: set[int]) -> list[int]:
+    out = []
+    for pid in pids:
+        try:
+            if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+                out.append(pid)
+        except psutil.NoSuchProcess:
+            pass
+    return out
+
+
+def _wait_gone(pids: set[int], timeout_s: float = 5.0) -> list[int]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and _alive(pids):
+        time.sleep(0.05)
+    return _alive(pids)
+
+
+def _start_driver(scenario: Path, out: Path, port: int, steps: int, env: dict[str, str] | None = None) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(DRIVER), str(scenario), str(out), str(port), str(steps)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, **(env or {})})
+
+
+def _children_once_swarming(driver: subprocess.Popen, out: Path, vehicles: int, timeout_s: float = 20.0) -> set[int]:
+    """The driver's descendants, once every agent has logged a step."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        logs = [out / "agents" / str(i) / "agent.log" for i in range(1, vehicles + 1)]
+        if all(p.is_file() and '"step"' in p.read_text() for p in logs):
+            kids = {p.pid for p in psutil.Process(driver.pid).children(recursive=True)}
+            assert len(kids) >= vehicles + 1
+            return kids
+        assert driver.poll() is None, driver.communicate()
+        time.sleep(0.05)
+    raise AssertionError("the stand-in swarm never started stepping")
+
+
+def test_stand_in_run_is_clean_and_complete(tiny_scenario: Path, tmp_path: Path) -> None:
+    summary = run_field(load_scenario(tiny_scenario), stand_in_options(tmp_path / "out", 18010))
+    assert summary["exit_code"] == 0, summary["exit_reason"]
+    assert summary["landed"] == 4 and summary["steps_reported"] == 40
+    for name in ("summary.json", "report.md", "snapshots.png", "convergence.png", "tracks.png", "agent.toml"):
+        assert (tmp_path / "out" / name).is_file(), name
+    assert (tmp_path / "out" / "agents" / "3" / "agent.log").read_text().count('"step"') == 10
+
+
+def test_agent_death_stops_every_process(tiny_scenario: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    driver = _start_driver(tiny_scenario, out, 18020, 200, env={"STAND_IN_DIE": "2:5"})
+    kids = _children_once_swarming(driver, out, 4)
+    stdout, _ = driver.communicate(timeout=30)
+    assert driver.returncode == 1
+    assert "agent 2 exited with status 1" in stdout
+    assert _wait_gone(kids) == []
+
+
+def test_ctrl_c_stops_every_process(tiny_scenario: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    driver = _start_driver(tiny_scenario, out, 18030, 500)
+    kids = _children_once_swarming(driver, out, 4)
+    driver.send_signal(signal.SIGINT)
+    stdout, _ = driver.communicate(timeout=30)
+    assert driver.returncode == 130
+    assert "interrupted" in stdout
+    assert _wait_gone(kids) == []
+    assert (out / "summary.json").is_file()
+
+
+def test_second_ctrl_c_kills_agents_that_ignore_sigterm(tiny_scenario: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    driver = _start_driver(tiny_scenario, out, 18040, 500, env={"STAND_IN_HANG": "1"})
+    kids = _children_once_swarming(driver, out, 4)
+    driver.send_signal(signal.SIGINT)
+    time.sleep(1.0)
+    assert driver.poll() is None  # still waiting for the agents to land
+    driver.send_signal(signal.SIGINT)
+    driver.communicate(timeout=20)
+    assert driver.returncode == 130
+    assert _wait_gone(kids) == []
+
+
+def test_sigkilled_orchestrator_takes_its_children_along(tiny_scenario: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    driver = _start_driver(tiny_scenario, out, 18050, 500)
+    kids = _children_once_swarming(driver, out, 4)
+    driver.kill()
+    driver.communicate(timeout=10)
+    assert _wait_gone(kids) == []
+
+
+def test_stop_escalates_to_sigkill_and_reaches_grandchildren() -> None:
+    code = ("import signal, subprocess, sys, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+            "p = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)']); "
+            "print(p.pid, flush=True); time.sleep(60)")
+
+    async def main() -> tuple[int, int, float]:
+        sup = Supervisor(grace_s=0.5)
+        lines: list[str] = []
+        child = await sup.spawn("stubborn", [sys.executable, "-c", code], on_line=lines.append)
+        while not lines:
+            await asyncio.sleep(0.02)
+        t0 = time.monotonic()
+        rc = await sup.stop(child)
+        sup.close()
+        return rc, int(lines[0]), time.monotonic() - t0
+
+    rc, grandchild, took = asyncio.run(main())
+    assert rc == -signal.SIGKILL
+    assert 0.4 < took < 3.0
+    assert _wait_gone({grandchild}) == []
+
+
+def test_kill_all_now_at_exit_leaves_nothing() -> None:
+    async def main() -> set[int]:
+        sup = Supervisor()
+        kids = [await sup.spawn(f"c{i}", [sys.executable, "-c", "import time; time.sleep(60)"]) for i in range(3)]
+        await asyncio.sleep(0.2)
+        sup.kill_all_now()
+        for c in kids:
+            await sup.wait(c)
+        sup.close()
+        return {c.pid for c in kids}
+
+    assert _wait_gone(asyncio.run(main())) == []
+
+
+@pytest.fixture(autouse=True)
+def _no_leftovers() -> None:
+    before = {p.pid for p in psutil.Process().children(recursive=True)}
+    yield
+    after = {p.pid for p in psutil.Process().children(recursive=True)} - before
+    assert _wait_gone(after) == []
