@@ -1,0 +1,482 @@
+"""asyncio transport: N emulated vehicles on one event loop, each with its own links.
+
+Connection strings are pymavlink's: `udpin:HOST:PORT` (bind, reply to whoever sent
+last), `udpout:HOST:PORT` (send to that address, take replies from it), `tcpin:HOST:PORT`
+(TCP server, every connected client is a peer of the link). `udp:` means udpin as in
+pymavlink. Every link has its own pymavlink MAVLink object (sequence numbers, parser
+state, signing); what the vehicle broadcasts goes to every link. Bad input is counted,
+never raised.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import csv
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, Callable
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from mock_vehicle.autopilot import Autopilot
+from mock_vehicle.faults import FaultPlan, VehicleFaults
+from mock_vehicle.physics import Fleet
+from shiner_uav.core.geodesy import GeoPoint
+
+RECORD_COLUMNS = ["time_s", "sysid", "north_m", "east_m", "down_m", "vn_mps", "ve_mps", "vd_mps", "mode", "armed", "brightness"]
+SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink 2 signing timestamps count 10 us units from 2015-01-01
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """A parsed connection string."""
+
+    kind: str  # udpin | udpout | tcpin
+    host: str
+    port: int
+
+    def shifted(self, k: int) -> Endpoint:
+        """The same endpoint with the port raised by k (vehicle k of a --count)."""
+        return Endpoint(self.kind, self.host, self.port + k)
+
+    def __str__(self) -> str:
+        return f"{self.kind}:{self.host}:{self.port}"
+
+
+def parse_endpoint(text: str) -> Endpoint:
+    """Endpoint from "udpin:HOST:PORT" etc.; ValueError naming what is wrong."""
+    raw = text.strip()
+    kind, sep, rest = raw.partition(":")
+    if rest.startswith("//"):
+        rest = rest[2:]
+    kind = kind.lower()
+    if kind == "udp":
+        kind = "udpin"
+    if not sep or kind not in ("udpin", "udpout", "tcpin"):
+        raise ValueError(f"connection string must be udpin:HOST:PORT, udpout:HOST:PORT or tcpin:HOST:PORT, got {text!r}")
+    host, sep, port_text = rest.rpartition(":")
+    if not sep or not host:
+        raise ValueError(f"connection string needs HOST:PORT, got {text!r}")
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ValueError(f"bad port in connection string {text!r}") from None
+    if not 1 <= port <= 65535:
+        raise ValueError(f"port out of range in connection string {text!r}")
+    return Endpoint(kind, host, port)
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """A 32-byte key: a raw 32-byte file, 64 hex digits, or else SHA-256 of the text (MAVProxy passphrase)."""
+    import hashlib
+
+    data = Path(path).read_bytes()
+    if len(data) == 32:
+        return data
+    text = data.decode("utf-8", errors="replace").strip()
+    try:
+        key = bytes.fromhex(text)
+        if len(key) == 32:
+            return key
+    except ValueError:
+        pass
+    if not text:
+        raise ValueError(f"signing key file {path} is empty")
+    return hashlib.sha256(text.encode()).digest()
+
+
+def signing_timestamp_now() -> int:
+    """MAVLink 2 signing timestamp for now (10 us units since 2015-01-01)."""
+    return int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000)
+
+
+class Link:
+    """One endpoint of one vehicle: parser, encoder, transport and counters."""
+
+    def __init__(self, host: VehicleHost, link_id: int, endpoint: Endpoint, signing_key: bytes | None) -> None:
+        self.host = host
+        self.link_id = link_id
+        self.endpoint = endpoint
+        self.mav = mavlink.MAVLink(None, srcSystem=host.autopilot.sysid, srcComponent=1)
+        self.mav.robust_parsing = True
+        if signing_key is not None:
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = link_id
+            self.mav.signing.timestamp = signing_timestamp_now()
+        self.transport: Any = None
+        self.peer: tuple[str, int] | None = None
+        self.tcp_writers: list[asyncio.StreamWriter] = []
+
+    # -- output --
+    def encode(self, msg: Any) -> bytes:
+        """Pack with this link's sequence number (and signature)."""
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return buf
+
+    def write(self, buf: bytes) -> None:
+        """Send raw bytes to the peer(s) now."""
+        if self.endpoint.kind == "tcpin":
+            for w in list(self.tcp_writers):
+                if w.is_closing():
+                    self.tcp_writers.remove(w)
+                else:
+                    w.write(buf)
+            return
+        if self.transport is None or self.transport.is_closing():
+            return
+        try:
+            if self.endpoint.kind == "udpout":
+                self.transport.sendto(buf)  # connected socket
+            elif self.peer is not None:
+                self.transport.sendto(buf, self.peer)
+        except OSError:
+            self.host.counters["send_errors"] += 1
+
+    # -- input --
+    def feed(self, data: bytes, stream: bool, parser: Any = None) -> None:
+        """Parse received bytes and hand the messages to the autopilot."""
+        host = self.host
+        now = time.monotonic()
+        mav = parser or self.mav
+        try:
+            msgs = mav.parse_buffer(data) or []
+        except Exception:  # pymavlink raises a few non-MAVError exceptions on odd input
+            msgs = []
+            host.counters["bad_data"] += 1
+            stream = False
+        if not stream and mav.buf_len() > 0:
+            host.counters["truncated"] += 1  # a datagram ends mid-frame: drop the tail
+        if not stream:
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        ap = host.autopilot
+        for m in msgs:
+            mtype = m.get_type()
+            if mtype == "BAD_DATA":
+                reason = getattr(m, "reason", "")
+                if "signature" in reason:
+                    host.counters["bad_signature"] += 1
+                    ap.report_rejected_signature()
+                else:
+                    host.counters["bad_data"] += 1
+                continue
+            if mtype.startswith("UNKNOWN"):
+                host.counters["unknown_msgid"] += 1
+                continue
+            try:
+                ap.receive(m, now, self.link_id)
+            except Exception as exc:  # a bug must not take down the other vehicles
+                host.counters["handler_errors"] += 1
+                host.server.log_error(f"sysid {ap.sysid}: error handling {mtype}: {exc!r}")
+        host.flush()
+
+
+class _UdpProtocol(asyncio.DatagramProtocol):
+    def __init__(self, link: Link) -> None:
+        self.link = link
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        link = self.link
+        host = link.host
+        if host.autopilot.dead:
+            return
+        if link.endpoint.kind == "udpin":
+            link.peer = addr
+        host.counters["packets_in"] += 1
+        faults = host.faults
+        if faults is not None and faults.any_link_fault:
+            if faults.drop_rx(time.monotonic() - host.server.t0):
+                host.counters["dropped_rx"] += 1
+                return
+            delay = faults.delay_s()
+            if delay > 0:
+                asyncio.get_running_loop().call_later(delay, link.feed, data, False)
+                return
+        link.feed(data, False)
+
+    def error_received(self, exc: Exception) -> None:
+        self.link.host.counters["socket_errors"] += 1
+
+
+class VehicleHost:
+    """An autopilot with its links and faults."""
+
+    def __init__(self, server: Server, autopilot: Autopilot, endpoints: list[Endpoint], signing_key: bytes | None, faults: VehicleFaults | None) -> None:
+        self.server = server
+        self.autopilot = autopilot
+        self.faults = faults
+        self.links = [Link(self, i, ep, signing_key) for i, ep in enumerate(endpoints)]
+        self.counters: dict[str, int] = {
+            "packets_in": 0, "packets_out": 0, "bad_data": 0, "truncated": 0, "bad_signature": 0, "unknown_msgid": 0,
+            "dropped_rx": 0, "dropped_tx": 0, "send_errors": 0, "socket_errors": 0, "handler_errors": 0,
+        }
+
+    def dispatch(self, out: list[tuple[int | None, Any]]) -> None:
+        """Encode and send the autopilot's output (None = every link)."""
+        if not out:
+            return
+        faults = self.faults
+        lossy = faults is not None and faults.any_link_fault
+        t_rel = time.monotonic() - self.server.t0
+        loop = self.server.loop
+        for link_id, msg in out:
+            links = self.links if link_id is None else self.links[link_id:link_id + 1]
+            for link in links:
+                buf = link.encode(msg)
+                self.counters["packets_out"] += 1
+                if lossy:
+                    if faults.drop_tx(t_rel):
+                        self.counters["dropped_tx"] += 1
+                        continue
+                    delay = faults.delay_s()
+                    if delay > 0 and loop is not None:
+                        loop.call_later(delay, link.write, buf)
+                        continue
+                link.write(buf)
+
+    def flush(self) -> None:
+        """Send what receive() queued (ACKs go out at once)."""
+        ap = self.autopilot
+        if ap.outbox:
+            out = ap.outbox
+            ap.outbox = []
+            self.dispatch(out)
+        self.server.drain_events(ap)
+
+
+@dataclass
+class ServerConfig:
+    """Everything the server needs; built by the CLI."""
+
+    sysid: int = 1
+    count: int = 1
+    flavour: str = "ardupilot"
+    endpoints: list[Endpoint] = field(default_factory=lambda: [Endpoint("udpin", "127.0.0.1", 14550)])
+    origin: GeoPoint = field(default_factory=lambda: GeoPoint(lat_deg=-35.363261, lon_deg=149.165230, alt_m=584.0))
+    spawn_ne_m: list[tuple[float, float]] = field(default_factory=list)
+    params: dict[str, float] = field(default_factory=dict)
+    field_obj: Any = None
+    sensor_name: str = "LIGHT"
+    sensor_rate_hz: float = 5.0
+    record_path: Path | None = None
+    record_rate_hz: float = 10.0
+    events_path: Path | None = None
+    signing_key: bytes | None = None
+    faults: FaultPlan | None = None
+    seed: int = 0
+    tick_hz: float = 50.0
+    physics_hz: float = 50.0
+
+
+class Server:
+    """Hosts every vehicle of the process."""
+
+    def __init__(self, cfg: ServerConfig, log: Callable[[str], None] | None = None) -> None:
+        self.cfg = cfg
+        self.t0 = time.monotonic()
+        self.unix_t0 = time.time()
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self._log = log or (lambda text: None)
+        spawn = np.zeros((cfg.count, 3))
+        for k in range(cfg.count):
+            spawn[k, :2] = cfg.spawn_ne_m[k] if k < len(cfg.spawn_ne_m) else (0.0, 0.0)
+        self.fleet = Fleet(spawn, rate_hz=cfg.physics_hz, seed=cfg.seed)
+        self.fleet.advance_to(self.t0)
+        brightness = None
+        if cfg.field_obj is not None:
+            fobj = cfg.field_obj
+
+            def brightness(n: float, e: float) -> float:
+                return float(fobj.brightness(np.array([n, e], dtype=float)))
+
+        self.hosts: list[VehicleHost] = []
+        for k in range(cfg.count):
+            sysid = cfg.sysid + k
+            faults = cfg.faults.for_vehicle(sysid) if cfg.faults is not None else None
+            ap = Autopilot(
+                sysid, cfg.flavour, self.fleet.body(k), cfg.origin, params=cfg.params, field=brightness,
+                sensor_name=cfg.sensor_name, sensor_rate_hz=cfg.sensor_rate_hz, faults=faults, start_s=self.t0,
+            )
+            self.hosts.append(VehicleHost(self, ap, [ep.shifted(k) for ep in cfg.endpoints], cfg.signing_key, faults))
+        self._events_fh: IO[str] | None = None
+        self._record_fh: IO[str] | None = None
+        self._record_writer: Any = None
+        self._servers: list[asyncio.AbstractServer] = []
+        self.ticks = 0
+        self.tick_overruns = 0
+
+    def log_error(self, text: str) -> None:
+        """Report a problem on stderr (never raises)."""
+        self._log(text)
+
+    # -- lifecycle --
+    async def start(self) -> None:
+        """Bind or connect every link; raises OSError naming the endpoint on failure."""
+        self.loop = asyncio.get_running_loop()
+        for host in self.hosts:
+            for link in host.links:
+                await self._open(link)
+        if self.cfg.events_path is not None:
+            self._events_fh = open(self.cfg.events_path, "w", encoding="utf-8")
+        if self.cfg.record_path is not None:
+            self._record_fh = open(self.cfg.record_path, "w", encoding="utf-8", newline="")
+            self._record_writer = csv.writer(self._record_fh)
+            self._record_writer.writerow(RECORD_COLUMNS)
+
+    async def _open(self, link: Link) -> None:
+        ep = link.endpoint
+        loop = self.loop
+        assert loop is not None
+        try:
+            if ep.kind == "udpin":
+                link.transport, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(link), local_addr=(ep.host, ep.port))
+            elif ep.kind == "udpout":
+                link.transport, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(link), remote_addr=(ep.host, ep.port))
+            else:
+                server = await asyncio.start_server(lambda r, w: self._tcp_client(link, r, w), ep.host, ep.port)
+                self._servers.append(server)
+        except OSError as exc:
+            raise OSError(f"cannot open {ep}: {exc.strerror or exc}") from None
+
+    async def _tcp_client(self, link: Link, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        parser = mavlink.MAVLink(None, srcSystem=link.mav.srcSystem, srcComponent=1)
+        parser.robust_parsing = True
+        parser.signing = link.mav.signing
+        link.tcp_writers.append(writer)
+        try:
+            while True:
+                data = await reader.read(4096)
+                if not data:
+                    break
+                if link.host.autopilot.dead:
+                    continue
+                link.host.counters["packets_in"] += 1
+                faults = link.host.faults
+                if faults is not None and faults.any_link_fault and faults.drop_rx(time.monotonic() - self.t0):
+                    link.host.counters["dropped_rx"] += 1
+                    continue
+                link.feed(data, True, parser)
+        except (ConnectionError, OSError):
+            pass
+        finally:
+            if writer in link.tcp_writers:
+                link.tcp_writers.remove(writer)
+            writer.close()
+
+    async def run(self, stop: asyncio.Event) -> None:
+        """Tick every vehicle at tick_hz until stop is set."""
+        period = 1.0 / self.cfg.tick_hz
+        record_period = 1.0 / self.cfg.record_rate_hz if self._record_writer is not None else math.inf
+        next_tick = time.monotonic()
+        next_record = next_tick
+        stop_task = asyncio.ensure_future(stop.wait())
+        try:
+            while not stop.is_set():
+                now = time.monotonic()
+                self.tick(now)
+                if now >= next_record:
+                    self.record(now)
+                    next_record += record_period
+                    if next_record < now:
+                        next_record = now + record_period
+                next_tick += period
+                delay = next_tick - time.monotonic()
+                if delay < 0:
+                    self.tick_overruns += 1
+                    next_tick = time.monotonic()
+                    delay = 0
+                if delay > 0:
+                    await asyncio.wait([stop_task], timeout=delay)
+                else:
+                    await asyncio.sleep(0)
+        finally:
+            stop_task.cancel()
+
+    def tick(self, now: float) -> None:
+        """One tick of every vehicle: physics once for the fleet, then each autopilot."""
+        self.ticks += 1
+        self.fleet.advance_to(now)
+        for host in self.hosts:
+            ap = host.autopilot
+            try:
+                out = ap.tick(now)
+            except Exception as exc:
+                host.counters["handler_errors"] += 1
+                self.log_error(f"sysid {ap.sysid}: tick error: {exc!r}")
+                out = []
+            host.dispatch(out)
+            self.drain_events(ap)
+
+    def drain_events(self, ap: Autopilot) -> None:
+        """Write the autopilot's events as JSON lines."""
+        if not ap.events:
+            return
+        events = ap.events
+        ap.events = []
+        if self._events_fh is None:
+            return
+        for ev in events:
+            row = {"time_s": round(ev.time_s - self.t0, 3), "unix_s": round(self.unix_t0 + ev.time_s - self.t0, 3),
+                   "sysid": ev.sysid, "event": ev.event}
+            row.update(ev.data)
+            self._events_fh.write(json.dumps(row) + "\n")
+        self._events_fh.flush()
+
+    def record(self, now: float) -> None:
+        """One ground-truth row per vehicle."""
+        if self._record_writer is None:
+            return
+        pos, vel = self.fleet.pos, self.fleet.vel
+        if self.cfg.field_obj is not None:
+            bright = np.asarray(self.cfg.field_obj.brightness(pos[:, :2]), dtype=float).reshape(-1)
+        else:
+            bright = None
+        t = round(now - self.t0, 3)
+        rows = []
+        for k, host in enumerate(self.hosts):
+            ap = host.autopilot
+            p, v = pos[k], vel[k]
+            rows.append([
+                t, ap.sysid, f"{p[0]:.3f}", f"{p[1]:.3f}", f"{p[2]:.3f}", f"{v[0]:.3f}", f"{v[1]:.3f}", f"{v[2]:.3f}",
+                "DEAD" if ap.dead else ap.mode_name, int(ap.armed), "" if bright is None else f"{bright[k]:.6g}",
+            ])
+        self._record_writer.writerows(rows)
+        self._record_fh.flush()
+
+    async def close(self) -> None:
+        """Close sockets and files."""
+        for host in self.hosts:
+            for link in host.links:
+                if link.transport is not None:
+                    link.transport.close()
+                for w in link.tcp_writers:
+                    w.close()
+        for server in self._servers:
+            server.close()
+        for server in self._servers:
+            try:
+                await asyncio.wait_for(server.wait_closed(), 1.0)
+            except (asyncio.TimeoutError, Exception):
+                pass
+        for host in self.hosts:
+            self.drain_events(host.autopilot)
+        if self._events_fh is not None:
+            self._events_fh.close()
+        if self._record_fh is not None:
+            self._record_fh.close()
+
+    def counters(self) -> dict[str, int]:
+        """Sum of every vehicle's transport and autopilot counters."""
+        total: dict[str, int] = {}
+        for host in self.hosts:
+            for d in (host.counters, host.autopilot.counters):
+                for k, v in d.items():
+                    total[k] = total.get(k, 0) + v
+        return total
