@@ -3,9 +3,11 @@
 MAVSDK speaks as (sysid, 191), a companion computer. Telemetry (position, velocity_ned, gps_info,
 battery, landed_state, heading) fills the state; HEARTBEAT (mode, armed, flavour) and the sensor
 (NAMED_VALUE_FLOAT or another message) come through MavlinkDirect, so mode names are decoded
-exactly as the pymavlink backend does. Action arms, lands, returns and holds; Offboard carries
-take_control and the velocity setpoints (MAVSDK resends the last one at 20 Hz while offboard is
-active, type_mask 2503: velocity + yaw, the yaw held at the heading of take_control).
+exactly as the pymavlink backend does. Action arms, takes off, lands, returns and holds. On PX4
+Offboard carries take_control and the velocity setpoints (MAVSDK resends the last one at 20 Hz
+while offboard is active, type_mask 2503: velocity + yaw, the yaw held at the heading of
+take_control). On ArduPilot take_control is DO_SET_MODE GUIDED and the setpoints go out through
+MavlinkDirect with type_mask 3527 (see take_control for why); ``setpoints=`` overrides the choice.
 
 Two ways to reach the vehicle:
   direct: ``add_any_connection(url)`` with the pymavlink string translated (udpout:H:P ->
@@ -46,6 +48,7 @@ MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_RESULT_ACCEPTED = 0
+TYPE_MASK_VELOCITY = 3527
 # message -> (id, REQUEST_DATA_STREAM group), as in the pymavlink backend
 STREAMS: dict[str, tuple[int, int]] = {
     "GLOBAL_POSITION_INT": (33, 6),
@@ -69,7 +72,8 @@ class MavsdkLink:
     def __init__(self, conn_str: str, sysid: int, clock: Clock, sensor: SensorSpec | None = None,
                  tlog_path: str | Path | None = None, *, raw_transport: bool | None = None,
                  mode_confirm_timeout_s: float = 3.0, stream_timeout_s: float = 3.0,
-                 command_timeout_s: float = 5.0, signing_key: bytes | None = None) -> None:
+                 command_timeout_s: float = 5.0, signing_key: bytes | None = None,
+                 setpoints: str = "auto") -> None:
         if signing_key is not None:
             raise LinkError("the mavsdk backend cannot sign MAVLink: use --backend pymavlink with a signing key")
         if not (1 <= int(sysid) <= 255):
@@ -97,6 +101,11 @@ class MavsdkLink:
         self._waiters: list[tuple[Callable[[str], bool], asyncio.Future]] = []
         self._heading_deg = 0.0
         self._offboard_yaw_deg = 0.0
+        self._setpoint = (0.0, 0.0, 0.0)
+        self._t0 = clock.now()
+        if setpoints not in ("auto", "offboard", "direct"):
+            raise LinkError(f"setpoints must be auto, offboard or direct, got {setpoints!r}")
+        self.setpoints = setpoints
         self._transport: Any = None
         self._rx_parser: Any = None
         self._tx_parser: Any = None
@@ -167,6 +176,7 @@ class MavsdkLink:
         cfg.system_id = self.sysid
         cfg.component_id = OWN_COMPONENT
         self._mavsdk = Mavsdk(cfg)
+        self._t0 = self.clock.now()
         try:
             if self.raw:
                 await self._open_raw()
@@ -493,27 +503,43 @@ class MavsdkLink:
         if missing:
             log.warning("system %d does not send %s", self.sysid, ", ".join(missing))
 
-    async def take_control(self) -> None:
-        """Offboard: the last (or a zero) velocity setpoint, then start (DO_SET_MODE GUIDED / OFFBOARD)."""
-        self._require_system()
-        from mavsdk.plugins.offboard import OffboardError, VelocityNedYaw
+    def _offboard_setpoints(self) -> bool:
+        """Whether setpoints go through MAVSDK Offboard (PX4, or forced) or as raw MavlinkDirect messages."""
+        if self.setpoints == "offboard":
+            return True
+        if self.setpoints == "direct":
+            return False
+        return self.flavour == modes.PX4
 
+    async def take_control(self) -> None:
+        """PX4: Offboard.set_velocity_ned (the last setpoint, or zero), then Offboard.start (DO_SET_MODE
+        [1, 6, 0]). ArduPilot: DO_SET_MODE GUIDED through MavlinkDirect, without Offboard, because MAVSDK's
+        Offboard repeats the last setpoint at 20 Hz, which on ArduPilot cancels a GUIDED take-off and keeps
+        GUID_TIMEOUT from ever braking a vehicle whose agent hangs. Confirmed by the HEARTBEAT."""
+        self._require_system()
         if self.flavour is None:
             raise LinkError(f"cannot take control: no HEARTBEAT from system {self.sysid} yet")
         want = modes.control_mode(self.flavour)
-        offboard = self._plugins["offboard"]
+        if modes.modes_match(self.flavour, want, self._fields["mode"]) and not self._offboard_setpoints():
+            return
         self._offboard_yaw_deg = self._heading_deg
-        loop = asyncio.get_running_loop()
-        try:
-            offboard.set_velocity_ned(VelocityNedYaw(*self._last_setpoint(), self._offboard_yaw_deg))
-            await self._timed(loop.run_in_executor(None, offboard.start), self.command_timeout_s, "offboard start")
-        except OffboardError as exc:
-            raise CommandRejected(MAV_CMD_DO_SET_MODE, _mav_result_of(exc.result.name),
-                                  f"mavsdk offboard start: {exc.result.name}") from exc
-        await self._confirm(lambda: self._fields["mode"] == want, f"mode {want}")
+        if self._offboard_setpoints():
+            from mavsdk.plugins.offboard import OffboardError, VelocityNedYaw
 
-    def _last_setpoint(self) -> tuple[float, float, float]:
-        return getattr(self, "_setpoint", (0.0, 0.0, 0.0))
+            offboard = self._plugins["offboard"]
+            loop = asyncio.get_running_loop()
+            try:
+                offboard.set_velocity_ned(VelocityNedYaw(*self._setpoint, self._offboard_yaw_deg))
+                await self._timed(loop.run_in_executor(None, offboard.start), self.command_timeout_s,
+                                  "offboard start")
+            except OffboardError as exc:
+                raise CommandRejected(MAV_CMD_DO_SET_MODE, _mav_result_of(exc.result.name),
+                                      f"mavsdk offboard start: {exc.result.name}") from exc
+        else:
+            result = await self.command_long(MAV_CMD_DO_SET_MODE, modes.do_set_mode_params(self.flavour, want))
+            if result != MAV_RESULT_ACCEPTED:
+                raise CommandRejected(MAV_CMD_DO_SET_MODE, result, f"mode {want}")
+        await self._confirm(lambda: self._fields["mode"] == want, f"mode {want}")
 
     async def set_mode(self, mode: str) -> None:
         """LAND: Action.land; RTL: Action.return_to_launch; HOLD on PX4 and BRAKE: Action.hold
@@ -570,21 +596,34 @@ class MavsdkLink:
         await self._action("takeoff", MAV_CMD_NAV_TAKEOFF)
 
     def send_velocity_ned(self, vn_mps: float, ve_mps: float, vd_mps: float) -> None:
-        """Offboard.set_velocity_ned (sent at once; MAVSDK repeats it at 20 Hz while offboard is active)."""
+        """PX4: Offboard.set_velocity_ned (sent at once; MAVSDK repeats it at 20 Hz while offboard is
+        active; type_mask 2503, yaw held). ArduPilot: SET_POSITION_TARGET_LOCAL_NED through MavlinkDirect,
+        frame LOCAL_NED, type_mask 3527, exactly as the pymavlink backend sends it."""
         for name, value in (("vn_mps", vn_mps), ("ve_mps", ve_mps), ("vd_mps", vd_mps)):
             if not math.isfinite(value) or abs(value) >= 1000.0:
                 raise ValueError(f"{name} must be finite and below 1000 m/s, got {value}")
         self._setpoint = (float(vn_mps), float(ve_mps), float(vd_mps))
-        offboard = self._plugins.get("offboard")
-        if offboard is None:
+        if self._system is None:
             self.counters["send_dropped"] += 1
             return
-        from mavsdk.plugins.offboard import OffboardError, VelocityNedYaw
-
         try:
-            offboard.set_velocity_ned(VelocityNedYaw(*self._setpoint, self._offboard_yaw_deg))
+            if self._offboard_setpoints():
+                from mavsdk.plugins.offboard import VelocityNedYaw
+
+                self._plugins["offboard"].set_velocity_ned(VelocityNedYaw(*self._setpoint, self._offboard_yaw_deg))
+            else:
+                from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+                text = json.dumps({
+                    "time_boot_ms": int((self.clock.now() - self._t0) * 1000.0) & 0xFFFFFFFF,
+                    "target_system": self.sysid, "target_component": 1, "coordinate_frame": 1,
+                    "type_mask": TYPE_MASK_VELOCITY, "x": 0.0, "y": 0.0, "z": 0.0,
+                    "vx": self._setpoint[0], "vy": self._setpoint[1], "vz": self._setpoint[2],
+                    "afx": 0.0, "afy": 0.0, "afz": 0.0, "yaw": 0.0, "yaw_rate": 0.0})
+                self._plugins["direct"].send_message(MavlinkMessage(
+                    "SET_POSITION_TARGET_LOCAL_NED", self.sysid, OWN_COMPONENT, self.sysid, 1, text))
             self.counters["setpoints"] += 1
-        except OffboardError:
+        except Exception:  # OffboardError / MavlinkDirectError: the link is down; the agent's failsafes act
             self.counters["send_dropped"] += 1
 
 

@@ -85,6 +85,8 @@ def test_mavsdk_flies_the_lifecycle(udp_port, flavour, raw, tmp_path):
             await until(lambda: fake.velocity == pytest.approx((1.0, 2.0, -0.5)))
             sp = [m for m in fake.received if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"][-1]
             assert (sp.target_system, sp.target_component, sp.coordinate_frame) == (1, 1, mavlink2.MAV_FRAME_LOCAL_NED)
+            assert sp.type_mask == (3527 if flavour == "ardupilot" else 2503)
+            assert (sp.get_srcSystem(), sp.get_srcComponent()) == (1, 191)
             await link.set_mode("HOLD")
             assert link.state().mode == ("LOITER" if flavour == "ardupilot" else "HOLD")
             await link.set_mode("BRAKE")
@@ -96,6 +98,8 @@ def test_mavsdk_flies_the_lifecycle(udp_port, flavour, raw, tmp_path):
             await link.disarm()
             assert not link.state().armed
             assert link.counters["messages"] > 10 and link.counters["setpoints"] == 4
+            if flavour == "ardupilot":  # no 20 Hz repeats: GUID_TIMEOUT still brakes a hung agent
+                assert sum(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" for m in fake.received) == 4
         finally:
             await link.close()
             await fake.stop()
