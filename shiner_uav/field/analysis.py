@@ -33,7 +33,7 @@ def truth_offset_s(state: FieldState, truth: Truth) -> float | None:
     within a few milliseconds. None when nothing matches.
     """
     if len(truth.time_s) and float(np.median(truth.time_s)) > 1e9:
-        return 0.0
+        return 0.0  # already unix time (load_truth applied the mocks' own offsets)
     diffs = []
     for ev in state.events_of(("takeoff",)):
         track = state.tracks.get(int(ev.get("sysid", 0)))

@@ -156,8 +156,8 @@ class FieldState:
         out = [f for t in self.tracks.values() for f in t.failsafes]
         for e in self.events_of(AUTOPILOT_FAILSAFE_EVENTS):
             item = {"sysid": int(e.get("sysid", 0)), "source": "autopilot", "kind": e["event"],
-                    "t": float(e.get("time_s", 0.0))}
-            item.update({k: v for k, v in e.items() if k not in ("sysid", "event", "time_s")})
+                    "t": float(e.get("unix_s", e.get("time_s", 0.0)))}
+            item.update({k: v for k, v in e.items() if k not in ("sysid", "event", "time_s", "unix_s")})
             out.append(item)
         return sorted(out, key=lambda f: (f.get("source") != "agent", f.get("t", 0.0)))
 
@@ -230,16 +230,37 @@ def _truthy(text: str) -> bool:
     return text.strip().lower() in ("1", "true", "yes", "armed")
 
 
-def load_truth(paths: Iterable[Path]) -> Truth:
-    """Read one or more mock --record CSV files (columns per the contract) into one Truth."""
+def mock_clock_offset_s(events_path: Path) -> float | None:
+    """unix time minus the mock's time_s, from the first event that carries both (None if none does)."""
+    if not Path(events_path).is_file():
+        return None
+    with open(events_path) as fh:
+        for line in fh:
+            try:
+                ev = json.loads(line)
+                return float(ev["unix_s"]) - float(ev["time_s"])
+            except (ValueError, KeyError, TypeError):
+                continue
+    return None
+
+
+def load_truth(paths: Iterable[Path], offsets_s: Iterable[float | None] | None = None) -> Truth:
+    """Read mock --record CSV files (columns per the contract) into one Truth.
+
+    offsets_s: per file, seconds to add to its time_s (each mock process has its own
+    clock; with every offset known, Truth.time_s is unix time). None: times as written.
+    """
     cols: dict[str, list[Any]] = {k: [] for k in ("time_s", "sysid", "north_m", "east_m", "down_m", "armed", "mode")}
-    for path in paths:
+    paths = list(paths)
+    offsets = list(offsets_s) if offsets_s is not None else [None] * len(paths)
+    for path, offset in zip(paths, offsets):
         if not Path(path).is_file():
             continue
+        shift = offset or 0.0
         with open(path, newline="") as fh:
             for row in csv.DictReader(fh):
                 try:
-                    cols["time_s"].append(float(row["time_s"]))
+                    cols["time_s"].append(float(row["time_s"]) + shift)
                     cols["sysid"].append(int(row["sysid"]))
                     cols["north_m"].append(float(row["north_m"]))
                     cols["east_m"].append(float(row["east_m"]))

@@ -11,7 +11,7 @@ import numpy as np
 from shiner_uav.field.analysis import Convergence, Envelope, field_convergence, sim_envelope, truth_offset_s
 from shiner_uav.field.orchestrator import FieldOptions, Orchestrator, RunResult, write_json
 from shiner_uav.field.progress import Progress
-from shiner_uav.field.records import Truth, load_truth, step_times_unix
+from shiner_uav.field.records import Truth, load_truth, mock_clock_offset_s, step_times_unix
 from shiner_uav.field.report import animation_gif, convergence_png, report_md, snapshots_png, tracks_png
 from shiner_uav.field.scenario import Scenario
 from shiner_uav.field.summary import build_summary
@@ -20,7 +20,8 @@ from shiner_uav.field.summary import build_summary
 def analyse(scenario: Scenario, opts: FieldOptions, result: RunResult) -> tuple[Truth, Convergence, Envelope | None]:
     """Ground truth, the flown convergence curve and the simulator's envelope from the same start."""
     spec = scenario.spec
-    truth = load_truth(result.truth_paths)
+    offsets = [mock_clock_offset_s(p) for p in result.events_paths]
+    truth = load_truth(result.truth_paths, offsets if all(o is not None for o in offsets) else None)
     radii = sorted(set(list(spec.radii_m) + [spec.rule.radius_m]))
     darkest = np.asarray(scenario.field.darkest_ne_m, dtype=float)
     conv = field_convergence(result.state, truth, darkest, spec.rule.dt_s, radii)

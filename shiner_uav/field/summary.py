@@ -11,6 +11,10 @@ from shiner_uav.field.orchestrator import FieldOptions, RunResult, ids_text as _
 from shiner_uav.field.records import FieldState, Truth
 from shiner_uav.field.scenario import Scenario
 
+INFORMATIONAL_FAILSAFES = ("no_neighbours",)
+"""Agent failsafes that are the rule working as designed (an isolated agent steers by light alone, eq. 4
+without neighbours): listed in the summary, never a reason to fail the run."""
+
 LANDED_HEIGHT_M = 0.5
 """A vehicle counts as landed when its last recorded height above the origin is below this."""
 
@@ -35,6 +39,8 @@ def unexpected(scenario: Scenario, state: FieldState) -> tuple[list[dict[str, An
     plan = scenario.spec.faults
     bad_failsafes = []
     for f in state.failsafes():
+        if f["source"] == "agent" and f["kind"] in INFORMATIONAL_FAILSAFES:
+            continue
         kinds = plan.expected_kinds(int(f["sysid"]))
         if kinds is None or (kinds and f["kind"] not in kinds):
             bad_failsafes.append(f)

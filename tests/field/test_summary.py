@@ -128,6 +128,19 @@ def test_unexpected_failsafe_fails_the_run(tmp_path: Path) -> None:
     assert s["failsafes"][0]["sysid"] == 2
 
 
+def test_an_isolated_agent_is_not_a_failure(tmp_path: Path) -> None:
+    state, path = synthetic(tmp_path)
+    state.agent_line(1, json.dumps({"t": T0_UNIX + 11, "sysid": 1, "event": "failsafe", "kind": "no_neighbours",
+                                    "action": "environment_only"}))
+    sc = load_scenario("quick")
+    truth = load_truth([path])
+    conv = field_convergence(state, truth, np.zeros(2), 1.0, [15.0])
+    result = RunResult(state=state, spawn_ne_m=np.zeros((2, 2)), truth_paths=[path], events_paths=[], mock_codes=[0])
+    s = build_summary(sc, _options(tmp_path, 4), result, truth, conv, None)
+    assert s["exit_code"] == 0, s["exit_reason"]
+    assert s["failsafes"][0]["kind"] == "no_neighbours" and s["unexpected_failsafes"] == 0
+
+
 def test_unexpected_guided_timeout_fails_the_run(tmp_path: Path) -> None:
     s = _summary(tmp_path, timeout_sysid=1)
     assert s["exit_code"] == 1 and "guided timeout" in s["exit_reason"]

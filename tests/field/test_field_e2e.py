@@ -1,0 +1,37 @@
+"""The quick scenario end to end with real processes: mock-vehicle, six `shiner-uav agent`s, Zenoh, MAVLink."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import psutil
+
+
+def test_quick_scenario_flies_lands_and_converges(tmp_path: Path) -> None:
+    out = tmp_path / "quick"
+    before = {p.pid for p in psutil.Process().children(recursive=True)}
+    proc = subprocess.run(
+        [sys.executable, "-m", "shiner_uav.cli", "field", "--scenario", "quick", "--out", str(out), "--json",
+         "--base-port", "18300"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads(proc.stdout)  # the summary JSON alone on stdout
+    assert summary == json.loads((out / "summary.json").read_text())
+    assert summary["vehicles"] == 6
+    assert summary["landed"] == 6
+    assert summary["guided_timeouts"] == 0
+    assert summary["median_distance_end_m"] < summary["median_distance_start_m"]
+    assert summary["exit_reason"].startswith("ok")
+    assert summary["positions_source"] == "truth"
+    assert summary["steps_reported"] == 6 * 12
+    assert set(summary["fraction_within"]) == {"5", "10", "15"}
+    assert summary["sim_envelope"]["seeds"] == 20
+    for name in ("report.md", "snapshots.png", "convergence.png", "tracks.png", "agent.toml", "mock/truth-0.csv",
+                 "mock/events-0.jsonl", "agents/1/agent.log"):
+        assert (out / name).is_file(), name
+    assert list((out / "agents" / "6").glob("*.tlog"))
+    assert {p.pid for p in psutil.Process().children(recursive=True)} - before == set()
