@@ -111,6 +111,12 @@ class AgentRunner:
                                         sensor_time_s=self.local_sensor.time_s)
         return state
 
+    def stats(self) -> dict[str, Any]:
+        """Counters of the link, the bus, the neighbour table and the loop (a "stats" event)."""
+        return {"event": "stats", "link": dict(getattr(self.link, "counters", {})),
+                "bus": dict(getattr(self.bus, "counters", {})), "neighbours": dict(self.table.counters),
+                "agent": dict(self.counters)}
+
     # ------------------------------------------------------------------ the loop
 
     async def run(self) -> int:
@@ -174,6 +180,7 @@ class AgentRunner:
                 await self._step(action)
             elif isinstance(action, Exit):
                 self._exit = action
+                self._log(self.stats())
                 self._log({"event": "exit", "code": action.code, "reason": action.reason})
         if self.lifecycle.setpoint == "none":
             self.rule_v_ne = np.zeros(2)

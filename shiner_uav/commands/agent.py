@@ -148,6 +148,8 @@ async def _main(args: argparse.Namespace, cfg: Any) -> int:
         link = open_link(args.backend, args.connect, args.sysid, clock, spec, tlog)
     except (LinkError, ValueError) as exc:
         raise UsageError(f"--connect/--backend: {exc}") from None
+    except ImportError as exc:
+        raise UsageError(f"--backend {args.backend}: not available ({exc})") from None
     zenoh_cfg = args.zenoh_config or (cfg.bus.zenoh_config or None)
     try:
         bus = open_bus("zenoh", args.swarm, args.sysid, config_path=zenoh_cfg)

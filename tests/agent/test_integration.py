@@ -1,0 +1,284 @@
+"""Real `shiner-uav agent` processes against real `mock-vehicle` processes over UDP, with Zenoh
+on loopback. Ports 17000-17999 (this part's range); every process is killed in a finally."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+from shiner_uav.config import config_dir
+
+ORIGIN = "47.397742,8.545594,488.0"
+MOCK = shutil.which("mock-vehicle") or str(Path(sys.executable).with_name("mock-vehicle"))
+AGENT = [sys.executable, "-m", "shiner_uav.cli", "agent"]
+
+pytestmark = pytest.mark.skipif(not Path(MOCK).exists(), reason="mock-vehicle is not installed")
+
+
+def _config(tmp_path: Path, **sections: dict) -> Path:
+    """configs/agent.toml with low altitude layers (fast flights) and the given overrides."""
+    from shiner_uav.config import load_toml
+    import msgspec
+    from shiner_uav.agent.config import agent_config_from_dict
+
+    table, _ = load_toml(config_dir() / "agent.toml", "agent")
+    table["layer"].update({"base_m": 3.0, "spacing_m": 1.0, "tolerance_m": 0.5})
+    table["timeouts"].update({"wait_swarm_s": 30.0})
+    for name, values in sections.items():
+        table[name].update(values)
+    agent_config_from_dict(table)  # valid
+    path = tmp_path / "agent.toml"
+    lines = []
+    for name, values in table.items():
+        lines.append(f"[{name}]")
+        for key, value in values.items():
+            lines.append(f"{key} = {json.dumps(value)}")
+    path.write_text("\n".join(lines) + "\n")
+    del msgspec
+    return path
+
+
+class Procs:
+    """Started processes, all killed at the end."""
+
+    def __init__(self) -> None:
+        self.procs: list[subprocess.Popen] = []
+
+    def mock(self, port: int, tmp_path: Path, count: int = 1, extra: tuple[str, ...] = (),
+             layout: list[list[float]] | None = None, kind: str = "udpin") -> subprocess.Popen:
+        args = [MOCK, "--sysid", "1", "--count", str(count), "--mavlink", f"{kind}:127.0.0.1:{port}",
+                "--origin", ORIGIN, "--field", "cone", "--events", str(tmp_path / "events.jsonl"),
+                "--record", str(tmp_path / "truth.csv"), "--param", "LAND_SPEED=200", "--quiet", *extra]
+        if layout is not None:
+            lay = tmp_path / "layout.toml"
+            lay.write_text("spawn_ne_m = " + json.dumps(layout) + "\n")
+            args += ["--layout", str(lay)]
+        proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.procs.append(proc)
+        line = proc.stdout.readline() if proc.stdout else ""
+        assert "ready" in line, (line, proc.stderr.read() if proc.poll() is not None and proc.stderr else "")
+        return proc
+
+    def agent(self, sysid: int, port: int, cfg: Path, swarm: str, record: Path, *extra: str,
+              kind: str = "udpout") -> "Agent":
+        args = [*AGENT, "--sysid", str(sysid), "--connect", f"{kind}:127.0.0.1:{port}", "--config", str(cfg),
+                "--swarm", swarm, "--seed", "3", "--record", str(record), "--log-format", "json", *extra]
+        proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.procs.append(proc)
+        return Agent(proc)
+
+    def close(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.kill()
+        for p in self.procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                pass
+            for stream in (p.stdout, p.stderr):
+                if stream is not None:
+                    stream.close()
+
+
+class Agent:
+    """An agent process whose JSON events are read on a thread."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.proc = proc
+        self.events: list[dict] = []
+        self.stderr = ""
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            try:
+                self.events.append(json.loads(line))
+            except json.JSONDecodeError:
+                self.events.append({"event": "garbage", "line": line})
+
+    def wait_for(self, predicate, timeout_s: float) -> None:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if predicate(self.events):
+                return
+            if self.proc.poll() is not None and not self._reader.is_alive():
+                break
+            time.sleep(0.05)
+        assert predicate(self.events), (self.phases(), self.proc.poll(), self._stderr())
+
+    def wait(self, timeout_s: float) -> int:
+        try:
+            code = self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"agent still running: phases {self.phases()}")
+        self._reader.join(timeout=5)
+        return code
+
+    def _stderr(self) -> str:
+        if self.proc.poll() is not None and self.proc.stderr is not None:
+            return self.proc.stderr.read()[-2000:]
+        return ""
+
+    def phases(self) -> list[str]:
+        return [e["phase"] for e in self.events if e.get("event") == "phase"]
+
+    def of(self, kind: str) -> list[dict]:
+        return [e for e in self.events if e.get("event") == kind]
+
+
+@pytest.fixture
+def procs():
+    p = Procs()
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+def _events(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _sends(tlog: Path) -> list[float]:
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tlog), robust_parsing=True)
+    out = []
+    while True:
+        msg = log.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")
+        if msg is None:
+            return out
+        out.append(msg._timestamp)
+
+
+FULL = ["connecting", "waiting_healthy", "taking_control", "arming", "takeoff", "ready", "swarming", "ending",
+        "landing", "done"]
+
+
+def test_three_vehicles_fly_from_the_ground_to_landing(procs, tmp_path):
+    port = 17100
+    swarm = f"it-{uuid.uuid4().hex[:8]}"
+    # the agents listen (udpin) and the mock sends to them: garbage can reach the agents' port
+    procs.mock(port, tmp_path, count=3, layout=[[0.0, 0.0], [6.0, 0.0], [0.0, 6.0]], kind="udpout")
+    cfg = _config(tmp_path)
+    agents = {i: procs.agent(i, port + i - 1, cfg, swarm, tmp_path / "rec", "--steps", "6", "--wait-swarm", "3",
+                             kind="udpin")
+              for i in (1, 2, 3)}
+    # hostile input while they fly: garbage on agent 1's MAVLink port, bad payloads on Zenoh
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    import zenoh
+
+    from shiner_uav.bus.zenoh_bus import load_zenoh_config
+
+    session = zenoh.open(load_zenoh_config(None)[0])
+    try:
+        agents[1].wait_for(lambda ev: len([e for e in ev if e.get("event") == "step"]) >= 1, 40)
+        for _ in range(20):
+            sock.sendto(b"\xfd\x09garbage-not-mavlink\xfe\x00" * 4, ("127.0.0.1", port))
+            session.put(f"shiner/{swarm}/state/9", b"\x93\x01\x02garbage")
+            session.put(f"shiner/{swarm}/state/8", bytes([0x9c, 1, 7]) + b"\x00" * 40)
+            time.sleep(0.05)
+        codes = {i: a.wait(60) for i, a in agents.items()}
+    finally:
+        session.close()
+        sock.close()
+    assert codes == {1: 0, 2: 0, 3: 0}, {i: a.of("exit") for i, a in agents.items()}
+    for i, a in agents.items():
+        assert a.phases() == FULL
+        steps = a.of("step")
+        assert [s["k"] for s in steps] == list(range(6))
+        assert max(s["neighbours"] for s in steps) == 2  # heard both others over Zenoh
+        assert all(set(e) >= {"t", "sysid", "event"} and e["sysid"] == i for e in a.events)
+        assert (tmp_path / "rec" / f"sysid-{i}.jsonl").exists() and (tmp_path / "rec" / f"sysid-{i}.tlog").exists()
+    # the three started stepping together (steps on the same unix second)
+    starts = {round(a.of("step")[0]["t"]) for a in agents.values()}
+    assert len(starts) == 1
+    stats = agents[1].of("stats")[-1]
+    assert stats["link"]["bad_packets"] > 0
+    assert stats["neighbours"]["malformed"] > 0
+    events = _events(tmp_path / "events.jsonl")
+    for i in (1, 2, 3):
+        mine = [e["event"] for e in events if e["sysid"] == i]
+        assert "takeoff" in mine and "land" in mine and mine[-1] == "disarm"
+    # separated vertically while swarming: each at its own layer (3 + i m)
+    with (tmp_path / "truth.csv").open() as fh:
+        rows = [r for r in csv.DictReader(fh) if r["mode"] == "GUIDED"]
+    for i in (1, 2, 3):
+        alts = [-float(r["down_m"]) for r in rows if int(r["sysid"]) == i]
+        assert abs(max(alts) - (3.0 + i)) < 1.0
+
+
+def test_pilot_mode_change_mid_flight_stops_the_agent_sending(procs, tmp_path):
+    from pymavlink import mavutil
+
+    port, gcs_port = 17200, 17210
+    swarm = f"it-{uuid.uuid4().hex[:8]}"
+    procs.mock(port, tmp_path, extra=("--mavlink", f"udpin:127.0.0.1:{gcs_port}"))
+    cfg = _config(tmp_path, failsafe={"pilot_mode_change": "exit"})
+    agent = procs.agent(1, port, cfg, swarm, tmp_path / "rec", "--steps", "100")
+    agent.wait_for(lambda ev: len([e for e in ev if e.get("event") == "step"]) >= 2, 45)
+    gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
+    try:
+        gcs.mav.heartbeat_send(6, 8, 0, 0, 0)  # a GCS
+        gcs.wait_heartbeat(timeout=5)
+        t_switch = time.time()
+        for _ in range(3):
+            gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 5, 0, 0, 0, 0, 0)  # LOITER
+            time.sleep(0.2)
+        code = agent.wait(15)
+    finally:
+        gcs.close()
+    assert code == 3
+    fs = [f for f in agent.of("failsafe") if f["kind"] == "pilot_mode_change"]
+    assert fs and fs[0]["action"] == "exit"
+    mode_change = [e for e in _events(tmp_path / "events.jsonl") if e["event"] == "mode_change" and
+                   e.get("mode") == "LOITER"]
+    assert mode_change
+    t_mode = mode_change[0]["unix_s"]
+    assert t_mode >= t_switch - 0.5
+    sends = _sends(tmp_path / "rec" / "sysid-1.tlog")
+    # the mode is only known from the 1 Hz HEARTBEAT: the agent stops within a heartbeat + one tick
+    assert sends and max(sends) < t_mode + 1.5
+    assert not [s for s in sends if s > t_mode + 1.5]
+
+
+def test_sigkill_mid_flight_vehicle_brakes_on_its_own_guided_timeout(procs, tmp_path):
+    port = 17300
+    swarm = f"it-{uuid.uuid4().hex[:8]}"
+    procs.mock(port, tmp_path, extra=("--param", "GUID_TIMEOUT=1.5"))
+    cfg = _config(tmp_path, rule={"c1": 0.5})  # brisk steps: the vehicle is moving when killed
+    agent = procs.agent(1, port, cfg, swarm, tmp_path / "rec", "--steps", "100")
+    agent.wait_for(lambda ev: len([e for e in ev if e.get("event") == "step"]) >= 3, 45)
+    t_kill = time.time()
+    os.kill(agent.proc.pid, signal.SIGKILL)
+    agent.wait(10)
+    time.sleep(4.0)
+    events = _events(tmp_path / "events.jsonl")
+    timeouts = [e for e in events if e["event"] == "guided_timeout"]
+    assert timeouts, [e["event"] for e in events]
+    assert t_kill < timeouts[0]["unix_s"] < t_kill + 1.5 + 1.0
+    with (tmp_path / "truth.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    t0 = float(rows[0]["time_s"])
+    del t0
+    last = rows[-5:]
+    for r in last:  # braked to a hover, still in GUIDED, still flying
+        assert abs(float(r["vn_mps"])) < 0.2 and abs(float(r["ve_mps"])) < 0.2
+        assert r["mode"] == "GUIDED" and -float(r["down_m"]) > 2.0
