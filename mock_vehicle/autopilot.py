@@ -802,14 +802,14 @@ class Autopilot:
             self._sp_pos = self._stopping_point()
 
     def _offboard_signal(self) -> bool:
-        """PX4: a setpoint stream faster than 2 Hz, the last one within COM_OF_LOSS_T."""
+        """PX4 offboardCheck.cpp: a setpoint received within the last COM_OF_LOSS_T seconds.
+
+        (PX4's docs ask for a stream of at least 2 Hz; the check itself is this recency test,
+        which a 2 Hz stream keeps passing with the default COM_OF_LOSS_T of 1 s.)
+        """
         if not self._sp_times:
             return False
-        now = self._now
-        if now - self._sp_times[-1] > self._p("COM_OF_LOSS_T"):
-            return False
-        recent = sum(1 for t in self._sp_times if now - t <= 1.0)
-        return recent >= 3
+        return self._now - self._sp_times[-1] < self._p("COM_OF_LOSS_T")
 
     # -- parameters --
     def _param_value(self, name: str) -> Any:
@@ -940,7 +940,7 @@ class Autopilot:
 
     def _climb_rate(self, target_down: float, rate_mps: float) -> float:
         err = target_down - self._pos()[2]
-        return max(-rate_mps, min(rate_mps, err * 1.0))
+        return max(-rate_mps, min(rate_mps, err * 1.5))
 
     def _land_rate(self) -> float:
         height = self.body.ground_down_m - self._pos()[2]
@@ -963,7 +963,7 @@ class Autopilot:
         if self._takeoff_down is not None:
             n, e, _ = self._hold_ned or self._pos()
             body.command((0.0, 0.0, self._climb_rate(self._takeoff_down, self._takeoff_rate)), (n, e, math.nan))
-            if abs(self._pos()[2] - self._takeoff_down) < 0.1:
+            if abs(self._pos()[2] - self._takeoff_down) < 0.15:
                 self._hold_ned = (n, e, self._takeoff_down)
                 self._takeoff_down = None
                 if self.behaviour == "guided":
