@@ -130,3 +130,47 @@ def test_sensor_spec_validates():
         SensorSpec(kind="gpio")
     with pytest.raises(ValueError, match="message and field"):
         SensorSpec(kind="message", message="SCALED_PRESSURE")
+
+
+def test_tcp_link_reads_a_stream_split_anywhere():
+    """tcp: connects; packets split across reads and garbage between them are handled."""
+    async def main():
+        got = []
+        vehicle = mavlink2.MAVLink(None, 6, 1)
+        parser = mavlink2.MAVLink(None)
+
+        async def serve(reader, writer):
+            hb = mavlink2.MAVLink_heartbeat_message(2, 3, 128 | 1, 4, 4, 3).pack(vehicle)
+            data = b"\x00junk" + hb + hb
+            for i in range(0, len(data), 5):  # five bytes at a time
+                writer.write(data[i:i + 5])
+                await writer.drain()
+                await asyncio.sleep(0.001)
+            while chunk := await reader.read(1024):
+                got.extend(parser.parse_buffer(chunk) or [])
+
+        server = await asyncio.start_server(serve, "127.0.0.1", 0)
+        port = server.sockets[0].getsockname()[1]
+        link = PymavlinkLink(f"tcp:127.0.0.1:{port}", 6, MonotonicClock(), SensorSpec())
+        await link.open()
+        try:
+            await link.wait_heartbeat(2.0)
+            assert link.state().mode == "GUIDED" and link.state().armed
+            assert link.counters["bad_packets"] >= 1
+            for _ in range(100):
+                if any(m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191 for m in got):
+                    break
+                await asyncio.sleep(0.01)
+            assert any(m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191 for m in got)
+        finally:
+            await link.close()
+            server.close()
+    asyncio.run(asyncio.wait_for(main(), 10))
+
+
+def test_tcp_connection_refused_is_a_link_error():
+    async def main():
+        link = PymavlinkLink("tcp:127.0.0.1:1", 1, MonotonicClock(), SensorSpec())
+        with pytest.raises(LinkError, match="cannot open tcp:127.0.0.1:1"):
+            await link.open()
+    asyncio.run(main())
