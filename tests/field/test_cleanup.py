@@ -155,3 +155,15 @@ def _no_leftovers() -> None:
     yield
     after = {p.pid for p in psutil.Process().children(recursive=True)} - before
     assert _wait_gone(after) == []
+
+
+def test_killed_agent_is_an_expected_fault_and_its_vehicle_is_landed_by_the_gcs(tiny_scenario: Path,
+                                                                                tmp_path: Path) -> None:
+    text = tiny_scenario.read_text().replace("[timeouts]", "[faults]\nkill_sysid = 2\nkill_at_step = 3\n\n[timeouts]")
+    tiny_scenario.write_text(text)
+    summary = run_field(load_scenario(tiny_scenario), stand_in_options(tmp_path / "out", 18060))
+    assert summary["exit_code"] == 0, summary["exit_reason"]
+    assert summary["killed_agents"] == [2] and summary["gcs_landed"] == [2]
+    assert summary["landed"] == 4
+    assert summary["agents"]["2"]["exit_code"] == -signal.SIGKILL
+    assert any("SIGKILLed agent 2" in n for n in summary["notes"])
