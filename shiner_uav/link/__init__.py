@@ -1,4 +1,14 @@
-"""Vehicle link: one interface (base.VehicleLink), two backends (pymavlink default, mavsdk)."""
+"""Vehicle link: one interface (base.VehicleLink), two backends (pymavlink default, mavsdk).
+
+- pymavlink_link.PymavlinkLink: pymavlink's MAVLink 2 codec on asyncio transports (UDP in/out, TCP,
+  serial), everything on the event loop; tlog, optional MAVLink 2 signing (signing_key=32 bytes,
+  see load_signing_key); counters: messages, bad_packets, wrong_sysid, other_component,
+  ack_not_for_us, sent, send_dropped, setpoints.
+- mavsdk_link.MavsdkLink: the mavsdk 4.x package. Counters messages, other_component, setpoints,
+  send_dropped; with a tlog (raw transport) also bad_packets, wrong_sysid, sent. No signing.
+- connstr: connection strings (pymavlink forms) and their MAVSDK URLs; modes: mode numbers and names.
+Both identify as (sysid, 191) ONBOARD_CONTROLLER and talk to (sysid, 1).
+"""
 
 from __future__ import annotations
 

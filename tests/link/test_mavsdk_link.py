@@ -168,6 +168,9 @@ def test_mavsdk_picks_the_asked_sysid_and_times_out_otherwise(udp_port):
 
 def test_open_link_mavsdk_and_no_signing():
     link = open_link("mavsdk", "/dev/ttyUSB0:57600", 4, MonotonicClock(), SensorSpec(), None)
+    from shiner_uav.link import VehicleLink
+
     assert isinstance(link, MavsdkLink) and link.url == "serial:///dev/ttyUSB0:57600" and not link.raw
+    assert isinstance(link, VehicleLink)
     with pytest.raises(LinkError, match="cannot sign"):
         MavsdkLink("udpout:127.0.0.1:16999", 1, MonotonicClock(), SensorSpec(), signing_key=bytes(32))

@@ -400,8 +400,10 @@ def test_heartbeat_period_and_timeouts_follow_the_injected_clock(udp_port):
 
 
 def test_open_link_builds_backends_and_rejects_bad_input():
+    from shiner_uav.link import VehicleLink
+
     link = open_link("pymavlink", "udpout:127.0.0.1:16999", 2, MonotonicClock(), SensorSpec(), None)
-    assert isinstance(link, PymavlinkLink) and link.sysid == 2
+    assert isinstance(link, PymavlinkLink) and link.sysid == 2 and isinstance(link, VehicleLink)
     with pytest.raises(LinkError, match="unknown link backend 'ros'"):
         open_link("ros", "udpout:127.0.0.1:16999", 2, MonotonicClock(), SensorSpec(), None)
     with pytest.raises(LinkError, match="sysid"):
