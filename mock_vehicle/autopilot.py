@@ -287,6 +287,10 @@ class Autopilot:
         """Seconds since this vehicle booted."""
         return self._now - self.start_s
 
+    def t_since_boot_s(self) -> float:
+        """Seconds since boot at the last receive/tick."""
+        return self._t()
+
     def _boot_ms(self) -> int:
         return int(max(0.0, self._t()) * 1000) & 0xFFFFFFFF
 
@@ -940,7 +944,11 @@ class Autopilot:
 
     def _climb_rate(self, target_down: float, rate_mps: float) -> float:
         err = target_down - self._pos()[2]
-        return max(-rate_mps, min(rate_mps, err * 1.5))
+        fleet, i = self.body.fleet, self.body.i
+        accel = float(fleet.accel_z[i])
+        room = max(0.0, abs(err) - abs(float(fleet.vel[i, 2])) * float(fleet.tau[i]))
+        speed = min(rate_mps, 1.5 * abs(err), math.sqrt(1.6 * accel * room))
+        return math.copysign(speed, err)
 
     def _land_rate(self) -> float:
         height = self.body.ground_down_m - self._pos()[2]

@@ -80,7 +80,6 @@ class Fleet:
         self.gps_error_ned = np.zeros((n, 3))
         self._gust = np.zeros((n, 3))
         self._rng = np.random.default_rng(seed)
-        self._integral = np.zeros((n, 3))
 
     # -- per-vehicle setters (cheap, no allocation on the hot path) --
     def set_limits(self, i: int, limits: Limits) -> None:
@@ -117,8 +116,20 @@ class Fleet:
         cmd = self.target_vel.copy()
         has_pos = ~np.isnan(self.target_pos)
         if has_pos.any():
+            # square-root controller (as AC_PosControl): linear near the target, and no
+            # faster than what the acceleration limit can stop in the remaining distance
             err = np.where(has_pos, self.target_pos - pos, 0.0)
-            cmd += err * self.pos_gain[:, None]
+            # (the distance covered during the velocity lag is taken off first)
+            dist_xy = np.hypot(err[:, 0], err[:, 1])
+            lag_xy = np.maximum(dist_xy - np.hypot(vel[:, 0], vel[:, 1]) * self.tau, 0.0)
+            speed_xy = np.minimum(self.pos_gain * dist_xy, np.sqrt(1.6 * self.accel_xy * lag_xy))
+            scale = speed_xy / np.maximum(dist_xy, 1e-9)
+            cmd[:, 0] += err[:, 0] * scale
+            cmd[:, 1] += err[:, 1] * scale
+            dist_z = np.abs(err[:, 2])
+            lag_z = np.maximum(dist_z - np.abs(vel[:, 2]) * self.tau, 0.0)
+            speed_z = np.minimum(self.pos_gain * dist_z, np.sqrt(1.6 * self.accel_z * lag_z))
+            cmd[:, 2] += np.sign(err[:, 2]) * speed_z
         # speed limits: horizontal norm, climb (negative down) and descent
         speed = np.hypot(cmd[:, 0], cmd[:, 1])
         scale = np.minimum(1.0, self.speed_xy / np.maximum(speed, 1e-9))

@@ -139,8 +139,12 @@ class Link:
             self.host.counters["send_errors"] += 1
 
     # -- input --
-    def feed(self, data: bytes, stream: bool, parser: Any = None) -> None:
-        """Parse received bytes and hand the messages to the autopilot."""
+    def feed(self, data: bytes, stream: bool, parser: Any = None, addr: tuple[str, int] | None = None) -> None:
+        """Parse received bytes and hand the messages to the autopilot.
+
+        A udpin link replies to the address of the last datagram that held a valid
+        message (garbage or rejected packets do not move the reply address).
+        """
         host = self.host
         now = time.monotonic()
         mav = parser or self.mav
@@ -157,6 +161,7 @@ class Link:
             mav.buf_index = 0
             mav.expected_length = mavlink.HEADER_LEN_V1 + 2
         ap = host.autopilot
+        good = 0
         for m in msgs:
             mtype = m.get_type()
             if mtype == "BAD_DATA":
@@ -170,6 +175,9 @@ class Link:
             if mtype.startswith("UNKNOWN"):
                 host.counters["unknown_msgid"] += 1
                 continue
+            good += 1
+            if addr is not None and good == 1:
+                self.peer = addr
             try:
                 ap.receive(m, now, self.link_id)
             except Exception as exc:  # a bug must not take down the other vehicles
@@ -187,8 +195,10 @@ class _UdpProtocol(asyncio.DatagramProtocol):
         host = link.host
         if host.autopilot.dead:
             return
-        if link.endpoint.kind == "udpin":
+        if link.endpoint.kind == "udpin" and link.peer is None:
             link.peer = addr
+        if link.endpoint.kind != "udpin":
+            addr = None
         host.counters["packets_in"] += 1
         faults = host.faults
         if faults is not None and faults.any_link_fault:
@@ -197,9 +207,9 @@ class _UdpProtocol(asyncio.DatagramProtocol):
                 return
             delay = faults.delay_s()
             if delay > 0:
-                asyncio.get_running_loop().call_later(delay, link.feed, data, False)
+                asyncio.get_running_loop().call_later(delay, link.feed, data, False, None, addr)
                 return
-        link.feed(data, False)
+        link.feed(data, False, None, addr)
 
     def error_received(self, exc: Exception) -> None:
         self.link.host.counters["socket_errors"] += 1
