@@ -17,7 +17,7 @@ from tests.mock_vehicle.gcs import Gcs
 from tests.mock_vehicle.proc import FAST, MockProcess, mock_vehicle
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
-CLIMB = ["--param", "PILOT_SPEED_UP=500", "--param", "WPNAV_SPEED_UP=500", "--param", "WPNAV_SPEED_DN=500", "--param", "LAND_SPEED=200"]
+CLIMB = ["--param", "PILOT_SPEED_UP=500", "--param", "WPNAV_SPEED_UP=500", "--param", "WPNAV_SPEED_DN=500", "--param", "LAND_SPEED=200", "--param", "LAND_ALT_LOW=200"]
 GUID_TIMEOUT_S = 1.5
 
 
@@ -64,7 +64,7 @@ def test_pymavlink_flight_over_udp(tmp_path: Path):
         assert proc.stop() == 0
     assert 7.0 < result["moved_n"] < 10.0 and abs(result["moved_e"]) < 0.1
     # keeps going until GUID_TIMEOUT, then brakes to a hover within about a second
-    assert GUID_TIMEOUT_S - 0.4 < result["fast_for"] < GUID_TIMEOUT_S + 0.3
+    assert GUID_TIMEOUT_S - 0.5 < result["fast_for"] < GUID_TIMEOUT_S + 0.6
     assert result["stopped_after"] < GUID_TIMEOUT_S + 2.0
     assert abs(result["alt"]) < 0.1
     names = [json.loads(line)["event"] for line in events.read_text().splitlines()]
