@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import json
 import logging
 import math
@@ -160,6 +161,10 @@ async def _main(args: argparse.Namespace, cfg: Any) -> int:
                          duration_s=args.duration, no_arm=args.no_arm, wait_swarm=args.wait_swarm,
                          emit=LogEmitter(args.sysid, args.log_format), recorder=recorder,
                          local_sensor=local)
+    # everything long-lived exists now: keep it out of the collector's sweeps (fewer, shorter
+    # pauses in the 10 Hz loop)
+    gc.collect()
+    gc.freeze()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, runner.request_stop, sig.name)

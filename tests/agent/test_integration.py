@@ -60,7 +60,9 @@ class Procs:
              layout: list[list[float]] | None = None, kind: str = "udpin") -> subprocess.Popen:
         args = [MOCK, "--sysid", "1", "--count", str(count), "--mavlink", f"{kind}:127.0.0.1:{port}",
                 "--origin", ORIGIN, "--field", "cone", "--events", str(tmp_path / "events.jsonl"),
-                "--record", str(tmp_path / "truth.csv"), "--param", "LAND_SPEED=200", "--quiet", *extra]
+                "--record", str(tmp_path / "truth.csv"), "--quiet", *extra]
+        px4 = "px4" in extra
+        args += ["--param", "MPC_LAND_SPEED=2.0" if px4 else "LAND_SPEED=200"]  # quick landings
         if layout is not None:
             lay = tmp_path / "layout.toml"
             lay.write_text("spawn_ne_m = " + json.dumps(layout) + "\n")
@@ -119,7 +121,7 @@ class Agent:
             if self.proc.poll() is not None and not self._reader.is_alive():
                 break
             time.sleep(0.05)
-        assert predicate(self.events), (self.phases(), self.proc.poll(), self._stderr())
+        assert predicate(self.events), (self.phases(), self.of("failsafe"), self.proc.poll(), self._stderr())
 
     def wait(self, timeout_s: float) -> int:
         try:
@@ -178,8 +180,9 @@ def test_three_vehicles_fly_from_the_ground_to_landing(procs, tmp_path):
     # the agents listen (udpin) and the mock sends to them: garbage can reach the agents' port
     procs.mock(port, tmp_path, count=3, layout=[[0.0, 0.0], [6.0, 0.0], [0.0, 6.0]], kind="udpout")
     cfg = _config(tmp_path)
+    # a mixed swarm: agent 3 uses the mavsdk backend
     agents = {i: procs.agent(i, port + i - 1, cfg, swarm, tmp_path / "rec", "--steps", "6", "--wait-swarm", "3",
-                             kind="udpin")
+                             "--backend", "mavsdk" if i == 3 else "pymavlink", kind="udpin")
               for i in (1, 2, 3)}
     # hostile input while they fly: garbage on agent 1's MAVLink port, bad payloads on Zenoh
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -189,7 +192,10 @@ def test_three_vehicles_fly_from_the_ground_to_landing(procs, tmp_path):
 
     session = zenoh.open(load_zenoh_config(None)[0])
     try:
-        agents[1].wait_for(lambda ev: len([e for e in ev if e.get("event") == "step"]) >= 1, 40)
+        try:
+            agents[1].wait_for(lambda ev: len([e for e in ev if e.get("event") == "step"]) >= 1, 40)
+        except AssertionError:
+            raise AssertionError({i: (a.phases(), a.of("failsafe"), a.of("info"), a.proc.poll()) for i, a in agents.items()})
         for _ in range(20):
             sock.sendto(b"\xfd\x09garbage-not-mavlink\xfe\x00" * 4, ("127.0.0.1", port))
             session.put(f"shiner/{swarm}/state/9", b"\x93\x01\x02garbage")
@@ -282,3 +288,19 @@ def test_sigkill_mid_flight_vehicle_brakes_on_its_own_guided_timeout(procs, tmp_
     for r in last:  # braked to a hover, still in GUIDED, still flying
         assert abs(float(r["vn_mps"])) < 0.2 and abs(float(r["ve_mps"])) < 0.2
         assert r["mode"] == "GUIDED" and -float(r["down_m"]) > 2.0
+
+
+def test_px4_flight_with_the_mavsdk_backend(procs, tmp_path):
+    port = 17400
+    swarm = f"it-{uuid.uuid4().hex[:8]}"
+    procs.mock(port, tmp_path, extra=("--autopilot", "px4"))
+    cfg = _config(tmp_path)
+    agent = procs.agent(1, port, cfg, swarm, tmp_path / "rec", "--steps", "3", "--backend", "mavsdk")
+    code = agent.wait(60)
+    assert code == 0, (agent.phases(), agent.of("exit"))
+    assert agent.phases() == FULL
+    events = _events(tmp_path / "events.jsonl")
+    modes = [e["mode"] for e in events if e["event"] == "mode_change"]
+    assert modes[0] == "OFFBOARD" and "LAND" in modes
+    assert [e["event"] for e in events if e["event"] in ("arm", "disarm")] == ["arm", "disarm"]
+    assert not [e for e in events if e["event"] == "offboard_loss"]
