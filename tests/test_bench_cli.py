@@ -17,7 +17,7 @@ def _bench(*argv: str) -> subprocess.CompletedProcess:
 
 
 def test_bench_sim_json_has_the_documented_keys():
-    proc = _bench("--n", "100", "--n", "1000", "--steps", "2", "--min-time", "0", "--json")
+    proc = _bench("--n", "100", "--n", "1000", "--steps", "2", "--json")
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
     assert [r["n"] for r in report["results"]] == [100, 1000]

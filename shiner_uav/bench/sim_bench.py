@@ -155,6 +155,8 @@ def phase_times_ms(positions, field_, params, rng, repeats: int = 5) -> dict[str
 
     owner, other = timed("neighbour_pairs", lambda: neighbours.neighbour_pairs(positions, params.radius_m))
     offsets = timed("pair_offsets", lambda: neighbours.pair_offsets(positions, owner, other))
+    if hasattr(neighbours, "neighbour_offsets"):  # pairs and offsets in one pass
+        timed("neighbour_offsets", lambda: neighbours.neighbour_offsets(positions, params.radius_m))
     brightness = timed("brightness", lambda: field_.brightness(positions))
     noise = timed("draw_noise", lambda: draw_noise(rng, n))
     timed("shiner_step", lambda: shiner_step(brightness, owner, offsets, params, noise))
