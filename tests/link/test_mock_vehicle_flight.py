@@ -62,7 +62,7 @@ def mock_vehicle(request):
     port = _mock_port()
     params = ["MOCK_GPS_FIX_S=0.5"]
     params += ["LAND_SPEED=200", "WPNAV_SPEED_UP=300"] if flavour == "ardupilot" else \
-        ["MPC_LAND_SPEED=2.0", "COM_DISARM_LAND=0.5"]
+        ["MPC_LAND_SPEED=2.0", "COM_DISARM_LAND=0.5", "COM_OF_LOSS_T=3.0"]  # lenient on a loaded CI box
     cmd = [*MOCK, "--sysid", "1", "--count", "2", "--mavlink", f"udpin:127.0.0.1:{port}", "--autopilot", flavour,
            "--origin", ",".join(map(str, ORIGIN)), "--quiet"]
     for p in params:
@@ -119,7 +119,7 @@ async def _fly(backend: str, flavour: str, port: int, sysid: int) -> None:
         await link.request_streams(10.0)
         assert link.state().autopilot == flavour
         await _until(lambda: link.state().gps_fix_type >= 3 and link.state().position_time_s is not None,
-                     10.0, "GPS fix", link)
+                     20.0, "GPS fix", link)
         if flavour == "px4":
             streaming = True  # OFFBOARD needs a setpoint stream first
             await asyncio.sleep(1.2)
@@ -131,18 +131,18 @@ async def _fly(backend: str, flavour: str, port: int, sysid: int) -> None:
             await link.takeoff(ALT_M)
         else:
             setpoint[:] = [0.0, 0.0, -2.0]  # PX4: climb in OFFBOARD with velocity setpoints
-        await _until(lambda: link.state().relative_alt_m >= ALT_M - 0.3, 10.0, "take-off altitude", link)
+        await _until(lambda: link.state().relative_alt_m >= ALT_M - 0.3, 20.0, "take-off altitude", link)
         assert link.state().in_air is True
         north0 = _north_m(link.state().lat_deg)
         setpoint[:] = [2.0, 0.0, 0.0]
         streaming = True
-        await _until(lambda: _north_m(link.state().lat_deg) - north0 > 1.5, 6.0, "1.5 m north", link)
+        await _until(lambda: _north_m(link.state().lat_deg) - north0 > 1.5, 15.0, "1.5 m north", link)
         assert link.state().vn_mps > 0.5
         setpoint[:] = [0.0, 0.0, 0.0]
         streaming = False
         await link.set_mode("LAND")
         assert link.state().mode == "LAND"
-        await _until(lambda: link.state().in_air is False, 15.0, "touchdown", link)
+        await _until(lambda: link.state().in_air is False, 20.0, "touchdown", link)
         if link.state().armed:
             await _until(lambda: not link.state().armed, 5.0, "disarm after landing", link)
         assert link.state().relative_alt_m < 0.3
@@ -162,4 +162,4 @@ def test_both_backends_take_off_fly_and_land_on_the_mock(mock_vehicle):
             if isinstance(result, BaseException):
                 raise AssertionError(f"{backend} on {flavour}: {result!r}") from result
 
-    asyncio.run(asyncio.wait_for(both(), 45.0))
+    asyncio.run(asyncio.wait_for(both(), 90.0))

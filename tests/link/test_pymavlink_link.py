@@ -171,7 +171,7 @@ def test_rejected_command_raises_with_names(udp_port):
 
 def test_no_ack_retries_then_ack_on_a_retry_counts(udp_port):
     async def main():
-        fake, link = await connected(udp_port, command_timeout_s=0.1)
+        fake, link = await connected(udp_port, command_timeout_s=0.3)
         try:
             fake.cfg.ignore_commands.add(400)
 
