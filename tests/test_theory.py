@@ -124,6 +124,8 @@ def test_cli_json_and_plot(tmp_path):
         (["--x0", "inf"], "--x0"),
         (["--grid-points", "5"], "--grid-points"),
         (["--plot", "/nonexistent-dir/fig1.png"], "--plot"),
+        (["--c1", "200", "--steps", "100"], "--c1"),
+        (["--x0=1e300"], "--x0"),
     ],
 )
 def test_bad_flags_give_one_line_error_and_exit_2(argv, flag):

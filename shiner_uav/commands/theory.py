@@ -63,8 +63,11 @@ def run(args: argparse.Namespace) -> int:
     _check(args)
     from shiner_uav.sim.theory import ChainParams, plot_densities, propagate, summary
 
-    params = ChainParams(x0=args.x0, c1=args.c1, c2=args.c2, steps=args.steps)
-    result = propagate(params, args.grid_points)
+    try:
+        params = ChainParams(x0=args.x0, c1=args.c1, c2=args.c2, steps=args.steps)
+        result = propagate(params, args.grid_points)
+    except ValueError as exc:
+        raise UsageError(f"--x0/--c1/--c2/--steps: {exc}") from None
     table = summary(result, args.radius)
     if args.plot:
         plot_densities(result, args.plot, radius=args.radius)
@@ -81,8 +84,8 @@ def run(args: argparse.Namespace) -> int:
           f"{'median|x|':>10}  {'lost mass':>10}")
     for k, t in enumerate(table["t"]):
         print(
-            f"{t:>3}  {table['mass_within'][k]:>12.6f}  {table['mean'][k]:>10.6f}  "
-            f"{table['median_abs'][k]:>10.6f}  {table['lost_mass'][k]:>10.2e}"
+            f"{t:>3}  {table['mass_within'][k]:>12.6f}  {table['mean'][k]:>10.6g}  "
+            f"{table['median_abs'][k]:>10.6g}  {table['lost_mass'][k]:>10.2e}"
         )
     if args.plot:
         print(f"wrote {args.plot}")

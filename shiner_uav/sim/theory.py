@@ -206,6 +206,11 @@ def _step(
 def propagate(params: ChainParams, cells: int | None = None) -> ChainResult:
     """Propagate the chain of eq. (5) from x0 for params.steps steps on a sinh grid."""
     half_width = grid_half_width(params)
+    if not half_width < 1e250:
+        raise ValueError(
+            f"the chain can spread to {half_width:.3g} within {params.steps} steps, too wide for a grid: "
+            "lower c1, x0 or steps"
+        )
     if cells is None:
         cells = default_grid_cells(params, half_width)
     edges = sinh_edges(params, cells, half_width)
