@@ -215,6 +215,7 @@ class MavsdkLink:
             self.counters["bad_packets"] += 1
             parser.buf, parser.buf_index = bytearray(), 0
             parser.expected_length = 8
+        from_vehicle = False
         for msg in parser.parse_buffer(data) or []:
             if msg.get_type() == "BAD_DATA":
                 self.counters["bad_packets"] += 1
@@ -222,6 +223,10 @@ class MavsdkLink:
             self._tlog_write(bytes(msg.get_msgbuf()))
             if msg.get_srcSystem() != self.sysid:
                 self.counters["wrong_sysid"] += 1
+            elif msg.get_srcComponent() == 1:
+                from_vehicle = True
+        if from_vehicle and self._transport is not None:
+            self._transport.adopt_peer()
         if self._mavsdk is not None:
             self._mavsdk._mavsdk.pass_received_raw_bytes(data)
 

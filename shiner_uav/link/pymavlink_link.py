@@ -258,25 +258,29 @@ class PymavlinkLink:
             mav.buf_index = 0
             return
         if msgs:
+            from_vehicle = False
             for msg in msgs:
-                self._handle(msg)
+                from_vehicle |= self._handle(msg)
+            if from_vehicle and self._transport is not None:
+                self._transport.adopt_peer()
 
-    def _handle(self, msg: Any) -> None:
+    def _handle(self, msg: Any) -> bool:
+        """Decode one message into the state; True if it came from the vehicle (sysid, 1)."""
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
             self.counters["bad_packets"] += 1
-            return
+            return False
         self.counters["messages"] += 1
         if self._tlog is not None:
             self._log_packet(msg.get_msgbuf())
         src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
         if src_sys != self.sysid:
             self.counters["wrong_sysid"] += 1
-            return
+            return False
         if src_comp != AUTOPILOT_COMPONENT:
             if not (mtype == "NAMED_VALUE_FLOAT" and src_comp != OWN_COMPONENT):
                 self.counters["other_component"] += 1
-                return
+                return False
         now = self.clock.now()
         self.last_seen[mtype] = now
         f = self._fields
@@ -284,7 +288,7 @@ class PymavlinkLink:
             flavour = modes.autopilot_flavour(msg.autopilot)
             if flavour is None:  # a GCS or companion reusing the vehicle's sysid and component
                 self.counters["other_component"] += 1
-                return
+                return False
             f["heartbeat_time_s"] = now
             f["autopilot"] = flavour
             self._custom_mode = msg.custom_mode
@@ -329,11 +333,11 @@ class PymavlinkLink:
                 f["sensor_time_s"] = now
         if mtype == "COMMAND_ACK" and not self._ack_for_us(msg):
             self.counters["ack_not_for_us"] += 1
-            return
-        if self._waiters:
+        elif self._waiters:
             for predicate, fut in list(self._waiters):
                 if not fut.done() and predicate(msg):
                     fut.set_result(msg)
+        return src_comp == AUTOPILOT_COMPONENT
 
     def _ack_for_us(self, msg: Any) -> bool:
         # old firmware leaves the target fields 0 (MAVLink 1 ACKs have none)

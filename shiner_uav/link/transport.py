@@ -28,6 +28,9 @@ class Transport:
 
     def write(self, data: bytes) -> bool: ...
 
+    def adopt_peer(self) -> None:
+        """The bytes just handed to on_data held a valid packet from the vehicle: answer that sender."""
+
     async def close(self) -> None: ...
 
 
@@ -43,13 +46,19 @@ class _UdpProtocol(asyncio.DatagramProtocol):
 
 
 class UdpTransport(Transport):
-    """udpin: bind and answer the last sender; udpout: send to the endpoint, hear its replies."""
+    """udpin: bind and answer the vehicle; udpout: send to the endpoint, hear its replies.
+
+    udpin answers the last sender whose datagram held a valid packet from the vehicle (the link
+    calls adopt_peer()), not merely the last sender: a stray datagram (garbage, another system)
+    must not divert the setpoints.
+    """
 
     def __init__(self, endpoint: Endpoint, on_data: OnData) -> None:
         self.endpoint = endpoint
         self._on_data = on_data
         self._transport: asyncio.DatagramTransport | None = None
         self._peer: tuple | None = None if endpoint.kind == "udpin" else (endpoint.host, endpoint.port)
+        self._sender: tuple | None = None
         self.socket_errors = 0
         self.dropped_writes = 0
 
@@ -71,12 +80,20 @@ class UdpTransport(Transport):
             raise LinkError(f"cannot open {ep}: {exc}") from exc
 
     def _received(self, data: bytes, addr: tuple) -> None:
-        if self.endpoint.kind == "udpin":
-            self._peer = addr
-        elif addr != self._peer:  # udpout hears only the vehicle it talks to
+        if self.endpoint.kind != "udpin" and addr != self._peer:  # udpout hears only its vehicle
             self.socket_errors += 1
             return
+        self._sender = addr
         self._on_data(data, True)
+
+    def adopt_peer(self) -> None:
+        if self.endpoint.kind == "udpin" and self._sender is not None:
+            self._peer = self._sender
+
+    @property
+    def peer(self) -> tuple | None:
+        """Where writes go (None for udpin until the vehicle has spoken)."""
+        return self._peer
 
     def write(self, data: bytes) -> bool:
         if self._transport is None or self._peer is None:

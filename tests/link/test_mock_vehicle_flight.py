@@ -69,12 +69,16 @@ def mock_vehicle(request):
         cmd += ["--param", p]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 15.0
+        import selectors
+
+        deadline = time.monotonic() + 40.0  # generous: a loaded CI box starts Python slowly
         line = ""
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            if "ready" in line or not line:
-                break
+        with selectors.DefaultSelector() as sel:
+            sel.register(proc.stdout, selectors.EVENT_READ)
+            while time.monotonic() < deadline and sel.select(timeout=max(0.0, deadline - time.monotonic())):
+                line = proc.stdout.readline()
+                if "ready" in line or not line:
+                    break
         if "mock-vehicle: ready" not in line:
             proc.kill()
             raise RuntimeError(f"mock-vehicle did not start: {line!r} {proc.stderr.read()[-2000:]}")

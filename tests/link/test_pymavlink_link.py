@@ -412,3 +412,50 @@ def test_open_link_builds_backends_and_rejects_bad_input():
         open_link("pymavlink", "udpout:127.0.0.1:0", 2, MonotonicClock(), SensorSpec(), None)
     with pytest.raises(LinkError, match="unknown MAVLink message 'NOPE'"):
         PymavlinkLink("udpin:0.0.0.0:16999", 1, MonotonicClock(), SensorSpec(kind="message", message="NOPE", field="x"))
+
+
+def test_udpin_answers_the_vehicle_not_a_stray_sender(udp_port):
+    """A listening link answers the sender of valid vehicle packets; garbage or another system from a
+    different address must not divert its setpoints."""
+    import socket
+
+    async def main():
+        link = PymavlinkLink(f"udpin:127.0.0.1:{udp_port}", 1, MonotonicClock(), SensorSpec())
+        await link.open()
+        vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        stray = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for s in (vehicle, stray):
+            s.bind(("127.0.0.1", 0))
+            s.setblocking(False)
+        try:
+            mav = mavlink2.MAVLink(None, 1, 1)
+            link.send_velocity_ned(0.0, 0.0, 0.0)
+            assert link.counters["send_dropped"] >= 1  # nobody to talk to yet
+            stray.sendto(b"\xfd\x09garbage-not-mavlink\xfe\x00", ("127.0.0.1", udp_port))
+            other = mavlink2.MAVLink(None, 9, 1)
+            stray.sendto(mavlink2.MAVLink_heartbeat_message(2, 3, 0, 4, 4, 3).pack(other), ("127.0.0.1", udp_port))
+            await until(lambda: link.counters["bad_packets"] >= 1 and link.counters["wrong_sysid"] >= 1)
+            assert link._transport.peer is None
+            vehicle.sendto(mavlink2.MAVLink_heartbeat_message(2, 3, 0, 4, 4, 3).pack(mav), ("127.0.0.1", udp_port))
+            await link.wait_heartbeat(2.0)
+            assert link._transport.peer == vehicle.getsockname()
+            stray.sendto(b"\x00garbage", ("127.0.0.1", udp_port))
+            await until(lambda: link.counters["bad_packets"] >= 2)
+            assert link._transport.peer == vehicle.getsockname()
+            link.send_velocity_ned(1.0, 0.0, 0.0)
+            await asyncio.sleep(0.05)
+            parser = mavlink2.MAVLink(None)
+            got = []
+            while True:
+                try:
+                    got += parser.parse_buffer(vehicle.recv(2048)) or []
+                except BlockingIOError:
+                    break
+            assert any(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" for m in got)
+            with pytest.raises(BlockingIOError):
+                stray.recv(2048)
+        finally:
+            vehicle.close()
+            stray.close()
+            await link.close()
+    run(main())
