@@ -122,7 +122,6 @@ class Lifecycle:
     duration_s: float | None = None  # ... or after this long swarming
     no_arm: bool = False  # attach to a vehicle already flying in GUIDED/OFFBOARD
     wait_swarm: int = 1  # vehicles (self included) that must be ready before stepping
-    local_sensor: bool = False  # sensor read by the companion: freshness still checked
 
     phase: Phase = Phase.CONNECTING
     setpoint: str = "none"
@@ -143,15 +142,15 @@ class Lifecycle:
     _end_mode: str = "LAND"
     _swarm_started_s: float | None = None
     _swarm_elapsed_s: float = 0.0
-    _step_epoch_unix: float | None = None
     _next_step_unix: float | None = None
     _wait_done: bool = False
     _landed_since_s: float | None = None
     _signalled: int = 0
     _battery_tripped: bool = False
-    _hb_lost_s: float | None = None
     _last_unix_offset: float = 0.0
     _ground_disarm_sent: bool = False
+    _armed_seen: bool = False
+    _takeoff_sent: bool = False
 
     # ------------------------------------------------------------------ public API
 
@@ -239,8 +238,6 @@ class Lifecycle:
         handler(t, out)
         return out
 
-    _armed_seen: bool = False
-
     # ------------------------------------------------------------------ checks
 
     def _hb_fresh(self, t: Tick) -> bool:
@@ -272,7 +269,6 @@ class Lifecycle:
             return False
         # autopilot heartbeat lost: hands off, wait for it to come back
         if not self._hb_fresh(t):
-            self._hb_lost_s = t.now_s
             self._failsafe("heartbeat_lost", "stop_and_reconnect", t.now_s, out)
             return True
         if self._pending is not None and self._pending.command.name in ("set_mode", "take_control"):
@@ -406,14 +402,11 @@ class Lifecycle:
         if self.flavour != PX4 and self._pending is None and not self._takeoff_sent and t.now_s >= self._next_try_s:
             self._command("takeoff", t.now_s, out, self.target_alt_m)
 
-    _takeoff_sent: bool = False
-
     def _tick_ready(self, t: Tick, out: list[Action]) -> None:
         self.setpoint = "layer"
         v = t.vehicle
         if not (math.isfinite(v.relative_alt_m)
                 and abs(v.relative_alt_m - self.target_alt_m) <= 2 * self.cfg.layer.tolerance_m):
-            self._since_layer_s = None
             return
         if self._wait_done:
             self._start_swarm(t, out)
@@ -426,8 +419,6 @@ class Lifecycle:
                             f"{self.wait_swarm} ready after {self.cfg.timeouts.wait_swarm_s:g} s; starting"}))
             self._wait_done = True
             self._start_swarm(t, out)
-
-    _since_layer_s: float | None = None
 
     def _start_swarm(self, t: Tick, out: list[Action]) -> None:
         dt = self.cfg.rule.dt_s
@@ -584,16 +575,10 @@ class Lifecycle:
         elif name == "reconnect":
             out.append(Log({"event": "info", "message": "autopilot heartbeat back: streams requested"}))
             # resume only if still in control; the next tick's checks decide
-            resume = self._resume or Phase.READY
             self._failsafe_kind = ""
-            if resume is Phase.SWARMING:
-                resume = Phase.SWARMING
-            self._resume_after_reconnect = resume
-            self._enter_resume_checked(resume, now_s, out)
+            self._enter_resume_checked(self._resume or Phase.READY, now_s, out)
         elif name == "disarm":
             pass
-
-    _resume_after_reconnect: Phase | None = None
 
     def _enter_resume_checked(self, resume: Phase, now_s: float, out: list[Action]) -> None:
         """After a reconnect, go back to `resume`; the next tick's mode check hands off if not in control."""

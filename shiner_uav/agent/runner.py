@@ -74,7 +74,7 @@ class AgentRunner:
         self.rng = agent_rng(seed, sysid)
         self.table = NeighbourTable(sysid, cfg.bus.staleness_s)
         self.lifecycle = Lifecycle(cfg, sysid, steps=steps, duration_s=duration_s, no_arm=no_arm,
-                                   wait_swarm=wait_swarm, local_sensor=local_sensor is not None)
+                                   wait_swarm=wait_swarm)
         self.steps = steps
         self.resend_period_s = 1.0 / cfg.setpoint.resend_hz
         self.publish_period_s = 1.0 / cfg.bus.publish_rate_hz
@@ -279,9 +279,9 @@ class AgentRunner:
                                -self.lifecycle.target_alt_m, self.cfg.limits, self.fence)
         # the vertical of the step is computed from relative altitude, as on every resend
         self.rule_v_ne = np.array(result.velocity_ned_mps[:2])
+        compute_s = time.perf_counter() - t0  # state in -> setpoint decided (the send is I/O)
         self._next_send_s = now
         self._send_setpoint(now)
-        compute_s = time.perf_counter() - t0
         lateness_s = now - step.scheduled_s
         miss = lateness_s > self.resend_period_s
         used = [n for n, u in zip(fresh, result.used_mask) if u]

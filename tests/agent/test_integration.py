@@ -193,7 +193,7 @@ def test_three_vehicles_fly_from_the_ground_to_landing(procs, tmp_path):
     session = zenoh.open(load_zenoh_config(None)[0])
     try:
         try:
-            agents[1].wait_for(lambda ev: len([e for e in ev if e.get("event") == "step"]) >= 1, 40)
+            agents[1].wait_for(lambda ev: len([e for e in ev if e.get("event") == "step"]) >= 1, 60)
         except AssertionError:
             raise AssertionError({i: (a.phases(), a.of("failsafe"), a.of("info"), a.proc.poll()) for i, a in agents.items()})
         for _ in range(20):

@@ -63,7 +63,6 @@ def test_agent_flies_on_a_local_file_sensor(harness, tmp_path):
         h = harness(cfg)
         runner = h.add(1, steps=3)
         runner.local_sensor = LocalSensor(cfg.sensor, h.clock)
-        runner.lifecycle.local_sensor = True
         h.links[1].sensor_frozen = True  # the MAVLink sensor is dead: only the file feeds the rule
         codes = await h.run_until_done(60)
         assert codes == {1: 0}
