@@ -42,7 +42,6 @@ AP_BEHAVIOUR = {
 }
 AP_NEEDS_POSITION = {4, 5, 6, 16, 17, 21}
 AP_ARMABLE = {0, 2, 4, 5, 16, 17}
-AP_GUIDED_FLAG_MODES = {3, 4, 5, 6, 7, 16, 17, 19, 21}  # GCS_MAVLINK_Copter::base_mode
 
 # --- PX4 modes (px4_custom_mode.h): custom_mode = main << 16 | sub << 24 ---
 PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
@@ -251,6 +250,7 @@ class Autopilot:
         self._next_due: dict[int, float] = {k: start_s for k in self._intervals}
         self._apply_limits()
         self._statustext_sent: set[str] = set()
+        self._faults_active: dict[str, bool] = {}
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -384,6 +384,10 @@ class Autopilot:
             self.counters["unknown_command"] += 1
             self._ack(command, UNSUPPORTED, link_id, src)
             return
+        if (command == mavlink.MAV_CMD_NAV_TAKEOFF and frame is not None and not self.px4
+                and frame != mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT):
+            self._ack(command, DENIED, link_id, src)  # handle_MAV_CMD_NAV_TAKEOFF
+            return
         result = handler(self, p, link_id, src)
         if result is not None:
             self._ack(command, result, link_id, src)
@@ -477,16 +481,18 @@ class Autopilot:
 
     def _cmd_change_speed(self, p: list[float], link_id: int, src: tuple[int, int]) -> int:
         speed = p[1]
-        if not _finite(speed) or speed < -1.0 or speed > 100.0:
+        if not _finite(speed, p[0]) or speed <= 0.0:
+            return DENIED  # target speed must be larger than zero
+        if int(p[0]) not in (0, 1):  # only ground (and air-as-ground) speed is emulated
             return FAILED
-        self._speed_override_mps = None if speed <= 0 else speed
+        self._speed_override_mps = speed
         self._apply_limits()
         return ACCEPTED
 
     def _cmd_reposition(self, p: list[float], link_id: int, src: tuple[int, int]) -> int:
         lat, lon, alt = p[4], p[5], p[6]
         if not _finite(lat, lon) or not (-90 <= lat <= 90 and -180 <= lon <= 180):
-            return FAILED
+            return DENIED
         if not self.armed or self.landed or not self._position_ok():
             return TEMP_REJECTED if self.px4 else FAILED
         n, e, d = geodetic_to_ned(lat, lon, alt if _finite(alt) else self.origin.alt_m - self._pos()[2], self.origin)
@@ -497,8 +503,8 @@ class Autopilot:
                 self._hold_ned = target
             return result
         if self.mode != AP_MODES["GUIDED"]:
-            if not int(p[1]) & 1:  # MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
-                return FAILED
+            if not (_finite(p[1]) and int(p[1]) & 1):  # MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+                return DENIED
             if self.set_mode(AP_MODES["GUIDED"], src) != ACCEPTED:
                 return FAILED
         self._set_guided_target("pos", (0.0, 0.0, 0.0), target)
@@ -696,8 +702,7 @@ class Autopilot:
                 self._guided_stop()
             return
         if mask & FORCE_SET and not mask & ACC_IGNORE:
-            self.counters["ignored_setpoint"] += 1
-            return
+            return self._bad_setpoint()  # force inputs are not supported: input invalid, stop
         pos_ignore, vel_ignore = bool(mask & POS_IGNORE), bool(mask & VEL_IGNORE)
         pos = vel = None
         cur = self._pos()
@@ -714,14 +719,15 @@ class Autopilot:
             else:
                 pos = (cur[0] + x, cur[1] + y, cur[2] + msg.z)
         if not vel_ignore:
-            if not _finite(msg.vx, msg.vy, msg.vz) or max(abs(msg.vx), abs(msg.vy), abs(msg.vz)) >= 1000.0:
-                return self._bad_setpoint()
+            if not _finite(msg.vx, msg.vy, msg.vz) or max(abs(msg.vx), abs(msg.vy), abs(msg.vz)) > 1000.0:
+                return self._bad_setpoint()  # sane_vel_or_acc_vector()
             vx, vy = msg.vx, msg.vy
             if frame in (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED):
                 vx, vy = vx * math.cos(yaw) - vy * math.sin(yaw), vx * math.sin(yaw) + vy * math.cos(yaw)
             vel = (vx, vy, msg.vz)
         if not mask & YAW_IGNORE and _finite(msg.yaw):
-            self._yaw_rad = msg.yaw
+            body = frame in (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED)
+            self._yaw_rad = self._wrap(yaw + msg.yaw if body else msg.yaw)
         self._accept_setpoint(pos, vel, src)
 
     def _on_set_position_target_global_int(self, msg: Any, link_id: int, src: tuple[int, int]) -> None:
@@ -729,6 +735,8 @@ class Autopilot:
             self.counters["ignored_setpoint"] += 1
             return
         mask = msg.type_mask
+        if mask & FORCE_SET and not mask & ACC_IGNORE:
+            return self._bad_setpoint()
         frames_rel = (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                       mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT)
         frames_abs = (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT)
@@ -748,7 +756,7 @@ class Autopilot:
             n, e, d = geodetic_to_ned(lat, lon, alt, self.origin)
             pos = (float(n), float(e), float(d))
         if not mask & VEL_IGNORE:
-            if not _finite(msg.vx, msg.vy, msg.vz) or max(abs(msg.vx), abs(msg.vy), abs(msg.vz)) >= 1000.0:
+            if not _finite(msg.vx, msg.vy, msg.vz) or max(abs(msg.vx), abs(msg.vy), abs(msg.vz)) > 1000.0:
                 return self._bad_setpoint()
             vel = (msg.vx, msg.vy, msg.vz)
         if not mask & YAW_IGNORE and _finite(msg.yaw):
@@ -900,6 +908,8 @@ class Autopilot:
             self._ekf_origin_ned = self._pos()
             self._home_ned = self._pos()
             self.statustext(SEVERITY_INFO, "EKF3 IMU0 is using GPS" if not self.px4 else "GPS fix acquired")
+        if self.faults is not None:
+            self._fault_events(t)
         self._update_landing()
         self._control(dt)
         self._battery(dt)
@@ -911,6 +921,21 @@ class Autopilot:
         out = self.outbox
         self.outbox = []
         return out
+
+    def _fault_events(self, t: float) -> None:
+        """Log the start and end of each injected fault window as events."""
+        f = self.faults
+        active = {
+            "gps_loss": f.gps_lost(t),
+            "gps_glitch": f.gps_offset_ne_m(t) != (0.0, 0.0),
+            "sensor_dropout": f.sensor_dropped(t),
+            "sensor_stuck": f.sensor_stuck_at(t) is not None,
+            "link_outage": bool(f.outages) and any(a <= t < b for a, b in f.outages),
+        }
+        for kind, on in active.items():
+            if on != self._faults_active.get(kind, False):
+                self._faults_active[kind] = on
+                self._event("fault_start" if on else "fault_end", kind=kind)
 
     def _die(self) -> None:
         self.dead = True
@@ -1322,7 +1347,8 @@ class Autopilot:
                 flags |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         else:
             flags |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED | mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-            if self.mode in AP_GUIDED_FLAG_MODES:
+            # GCS_MAVLINK_Copter::base_mode: GUIDED_ENABLED while the horizontal position controller runs
+            if self.armed and not self.landed and self.behaviour in ("guided", "hold", "rtl", "land", "brake"):
                 flags |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
         if self.armed:
             flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED

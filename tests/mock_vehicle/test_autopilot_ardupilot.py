@@ -34,7 +34,13 @@ def test_heartbeat_reports_type_autopilot_mode_and_armed_bit():
     hb = h.messages("HEARTBEAT")[-1]
     assert hb.custom_mode == GUIDED
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    assert not hb.base_mode & mavlink.MAV_MODE_FLAG_GUIDED_ENABLED  # position controller idle on the ground
+    h.command(TAKEOFF, 0, 0, 0, 0, 0, 0, 5)
+    h.clear()
+    h.run(1.0)
+    hb = h.messages("HEARTBEAT")[-1]
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+    assert hb.system_status == mavlink.MAV_STATE_ACTIVE
 
 
 def test_pre_arm_without_gps_fix_fails_with_prearm_statustext():
