@@ -89,7 +89,8 @@ class MavsdkLink:
         self.mode_confirm_timeout_s = mode_confirm_timeout_s
         self.stream_timeout_s = stream_timeout_s
         self.command_timeout_s = command_timeout_s
-        self.counters: dict[str, int] = {"messages": 0, "other_component": 0, "setpoints": 0, "send_dropped": 0}
+        self.counters: dict[str, int] = {"messages": 0, "other_component": 0, "setpoints": 0, "send_dropped": 0,
+                                         "bad_values": 0}
         if self.raw:  # only visible when the bytes pass through our own transport
             self.counters.update({"bad_packets": 0, "wrong_sysid": 0, "sent": 0})
         self._fields: dict[str, Any] = {f: getattr(VehicleState(), f) for f in VehicleState.__dataclass_fields__}
@@ -370,7 +371,7 @@ class MavsdkLink:
         now = self.clock.now()
         self.last_seen[name] = now
         if name == "HEARTBEAT":
-            fields = json.loads(m.fields_json)
+            fields = self._json(m.fields_json)
             flavour = modes.autopilot_flavour(int(fields.get("autopilot", -1)))
             if flavour is None:
                 self.counters["other_component"] += 1
@@ -382,15 +383,26 @@ class MavsdkLink:
             f["armed"] = bool(int(fields.get("base_mode", 0)) & 128)
             self._notify("heartbeat")
         elif self.sensor.kind == "named_value" and name == "NAMED_VALUE_FLOAT":
-            fields = json.loads(m.fields_json)
+            fields = self._json(m.fields_json)
             if str(fields.get("name", "")).rstrip("\x00") == self.sensor.name:
-                self._fields.update(sensor_value=float(fields["value"]), sensor_time_s=now)
-                self._notify("sensor")
+                self._sensor(fields.get("value"), now)
         elif name == self._sensor_msg:
-            value = json.loads(m.fields_json).get(self.sensor.field)
-            if isinstance(value, (int, float)):
-                self._fields.update(sensor_value=float(value), sensor_time_s=now)
-                self._notify("sensor")
+            self._sensor(self._json(m.fields_json).get(self.sensor.field), now)
+
+    def _json(self, text: str) -> dict[str, Any]:
+        try:
+            fields = json.loads(text)
+        except ValueError:  # libmav writes NaN as nan, which is not JSON
+            self.counters["bad_values"] += 1
+            return {}
+        return fields if isinstance(fields, dict) else {}
+
+    def _sensor(self, value: Any, now: float) -> None:
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+            self._fields.update(sensor_value=float(value), sensor_time_s=now)
+            self._notify("sensor")
+        else:  # NaN/inf or a non-numeric field: not a reading (the sensor goes stale instead)
+            self.counters["bad_values"] += 1
 
     # ---------------------------------------------------------------- commands
     def _require_system(self) -> None:

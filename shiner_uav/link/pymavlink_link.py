@@ -116,7 +116,7 @@ class PymavlinkLink:
         self.stream_timeout_s = stream_timeout_s
         self.counters: dict[str, int] = {
             "messages": 0, "bad_packets": 0, "wrong_sysid": 0, "other_component": 0,
-            "ack_not_for_us": 0, "sent": 0, "send_dropped": 0, "setpoints": 0,
+            "ack_not_for_us": 0, "sent": 0, "send_dropped": 0, "setpoints": 0, "bad_values": 0,
         }
         self.mav = mavlink2.MAVLink(_Sink(self._write), srcSystem=self.sysid, srcComponent=OWN_COMPONENT)
         self.mav.robust_parsing = True
@@ -324,13 +324,9 @@ class PymavlinkLink:
             self.home_amsl_m = msg.altitude * 1e-3
         if self.sensor.kind == "named_value":
             if mtype == "NAMED_VALUE_FLOAT" and msg.name == self.sensor.name:
-                f["sensor_value"] = float(msg.value)
-                f["sensor_time_s"] = now
+                self._sensor(msg.value, now)
         elif mtype == self._sensor_msg:
-            value = getattr(msg, self.sensor.field, None)
-            if isinstance(value, (int, float)):
-                f["sensor_value"] = float(value)
-                f["sensor_time_s"] = now
+            self._sensor(getattr(msg, self.sensor.field, None), now)
         if mtype == "COMMAND_ACK" and not self._ack_for_us(msg):
             self.counters["ack_not_for_us"] += 1
         elif self._waiters:
@@ -338,6 +334,13 @@ class PymavlinkLink:
                 if not fut.done() and predicate(msg):
                     fut.set_result(msg)
         return src_comp == AUTOPILOT_COMPONENT
+
+    def _sensor(self, value: Any, now: float) -> None:
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+            self._fields["sensor_value"] = float(value)
+            self._fields["sensor_time_s"] = now
+        else:  # NaN/inf or a non-numeric field: not a reading (the sensor goes stale instead)
+            self.counters["bad_values"] += 1
 
     def _ack_for_us(self, msg: Any) -> bool:
         # old firmware leaves the target fields 0 (MAVLink 1 ACKs have none)

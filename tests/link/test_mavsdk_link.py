@@ -119,6 +119,8 @@ def test_mavsdk_raw_counts_garbage_and_other_systems(udp_port):
     async def main():
         fake, link = await connected(udp_port, raw_transport=True)
         try:
+            fake.send(mavlink2.MAVLink_named_value_float_message(0, b"LIGHT", float("nan")))
+            await until(lambda: link.counters["bad_values"] >= 1)
             fake.send_raw(b"\x00\x01garbage" * 10)
             fake.send(mavlink2.MAVLink_heartbeat_message(2, 3, 128, 9, 4, 3), sysid=9)
             await until(lambda: link.counters["bad_packets"] >= 1 and link.counters["wrong_sysid"] >= 1)

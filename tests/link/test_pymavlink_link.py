@@ -459,3 +459,34 @@ def test_udpin_answers_the_vehicle_not_a_stray_sender(udp_port):
             stray.close()
             await link.close()
     run(main())
+
+
+def test_non_finite_sensor_value_is_not_a_reading(udp_port):
+    async def main():
+        fake, link = await connected(udp_port)
+        try:
+            await until(lambda: link.state().sensor_value is not None)
+            fake.send(mavlink2.MAVLink_named_value_float_message(0, b"LIGHT", float("nan")))
+            fake.send(mavlink2.MAVLink_named_value_float_message(0, b"LIGHT", float("inf")))
+            await until(lambda: link.counters["bad_values"] >= 2)
+            assert link.state().sensor_value == pytest.approx(0.25)
+        finally:
+            await link.close()
+            await fake.stop()
+    run(main())
+
+
+def test_sensor_from_another_message_field(udp_port):
+    async def main():
+        fake = await FakeAutopilot(udp_port).start()
+        sensor = SensorSpec(kind="message", message="SCALED_PRESSURE", field="temperature")
+        link = PymavlinkLink(f"udpout:127.0.0.1:{udp_port}", 1, MonotonicClock(), sensor)
+        await link.open()
+        try:
+            await link.wait_heartbeat(3.0)
+            fake.send(mavlink2.MAVLink_scaled_pressure_message(0, 1013.0, 0.0, 2150))
+            await until(lambda: link.state().sensor_value == 2150.0)
+        finally:
+            await link.close()
+            await fake.stop()
+    run(main())
