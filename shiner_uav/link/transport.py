@@ -67,8 +67,8 @@ class UdpTransport(Transport):
         ep = self.endpoint
         try:
             if ep.kind == "udpin":
+                # no SO_REUSEADDR: a second process on the same port must fail loudly, not share it
                 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
                 sock.bind((ep.host, ep.port))
             else:
                 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -174,3 +174,19 @@ def test_tcp_connection_refused_is_a_link_error():
         with pytest.raises(LinkError, match="cannot open tcp:127.0.0.1:1"):
             await link.open()
     asyncio.run(main())
+
+
+def test_udpin_port_in_use_is_a_link_error():
+    import socket
+
+    async def main():
+        busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        busy.bind(("127.0.0.1", 0))
+        port = busy.getsockname()[1]
+        try:
+            link = PymavlinkLink(f"udpin:127.0.0.1:{port}", 1, MonotonicClock(), SensorSpec())
+            with pytest.raises(LinkError, match=f"cannot open udpin:127.0.0.1:{port}"):
+                await link.open()
+        finally:
+            busy.close()
+    asyncio.run(main())
