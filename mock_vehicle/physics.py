@@ -153,6 +153,11 @@ class Fleet:
             acc[off] = 0.0
             acc[off, 2] = GRAVITY_MPS2
             acc[off, :2] = -vel[off, :2] * 0.5  # drag on a falling airframe
+        # resting on the ground without lift: no horizontal motion
+        resting = (pos[:, 2] >= self.ground_down_m - 1e-6) & (acc[:, 2] >= 0.0) & (vel[:, 2] >= 0.0)
+        if resting.any():
+            acc[resting, :2] = 0.0
+            vel[resting, :2] = 0.0
         vel += acc * dt
         # disturbance rejection: a fraction of the wind shows as a velocity error
         pos += (vel + 0.1 * disturbance * self.motors_on[:, None]) * dt

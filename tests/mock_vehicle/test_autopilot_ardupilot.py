@@ -418,3 +418,60 @@ def test_statustext_for_mode_change_failure_without_position():
     assert h.command(SET_MODE, 1, GUIDED) == FAILED
     assert any("mode change failed" in t.lower() for t in h.texts())
     assert h.command(SET_MODE, 1, STABILIZE) == ACCEPTED
+
+
+def test_command_int_takeoff_needs_global_relative_alt_frame():
+    h = Harness()
+    h.command(SET_MODE, 1, GUIDED)
+    h.command(ARM, 1)
+    bad = h.send(mavlink.MAVLink_command_int_message(1, 1, mavlink.MAV_FRAME_LOCAL_NED, TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 0, 10))
+    assert bad[0].result == mavlink.MAV_RESULT_DENIED
+    good = h.send(mavlink.MAVLink_command_int_message(1, 1, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 0, 10))
+    assert good[0].result == ACCEPTED
+
+
+def test_do_change_speed_limits_ground_speed():
+    h = Harness()
+    h.guided_takeoff()
+    assert h.command(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, 0) == mavlink.MAV_RESULT_DENIED
+    assert h.command(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, 2.0) == ACCEPTED
+    h.position(50.0, 0.0, -10.0)
+    h.run(8.0)
+    assert h.speed_mps() == pytest.approx(2.0, abs=0.05)
+
+
+def test_do_reposition_flies_to_a_global_point_in_guided():
+    h = Harness()
+    h.guided_takeoff()
+    lat, lon, alt = pymap3d.ned2geodetic(20.0, -10.0, -12.0, ORIGIN.lat_deg, ORIGIN.lon_deg, ORIGIN.alt_m)
+    replies = h.send(mavlink.MAVLink_command_int_message(1, 1, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_DO_REPOSITION,
+                                                         0, 0, -1, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), alt))
+    assert replies[0].result == ACCEPTED
+    h.run(15.0)
+    n, e, d = h.ned()
+    assert (n, e, d) == (pytest.approx(20.0, abs=0.2), pytest.approx(-10.0, abs=0.2), pytest.approx(-12.0, abs=0.2))
+
+
+def test_global_int_setpoint_relative_altitude():
+    h = Harness()
+    h.guided_takeoff()
+    lat, lon, _ = pymap3d.ned2geodetic(15.0, 5.0, 0.0, ORIGIN.lat_deg, ORIGIN.lon_deg, ORIGIN.alt_m)
+    h.send(mavlink.MAVLink_set_position_target_global_int_message(
+        0, 1, 1, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 3576, int(lat * 1e7), int(lon * 1e7), 8.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    h.run(12.0)
+    n, e, d = h.ned()
+    assert (n, e, d) == (pytest.approx(15.0, abs=0.2), pytest.approx(5.0, abs=0.2), pytest.approx(-8.0, abs=0.2))
+
+
+def test_get_message_interval_and_timesync():
+    h = Harness()
+    replies = h.send(mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 0, 33, 0, 0, 0, 0, 0, 0))
+    assert replies[0].result == ACCEPTED and replies[1].interval_us == 200_000
+    sync = h.send(mavlink.MAVLink_timesync_message(0, 123456))
+    assert sync[0].ts1 == 123456
+
+
+def test_unhandled_messages_are_counted():
+    h = Harness()
+    h.send(mavlink.MAVLink_ping_message(0, 0, 0, 0))
+    assert h.ap.counters["ignored_message"] == 1
