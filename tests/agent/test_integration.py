@@ -143,6 +143,29 @@ class Agent:
         return [e for e in self.events if e.get("event") == kind]
 
 
+def free_ports(n: int, lo: int, hi: int) -> int:
+    """n consecutive UDP ports in [lo, hi) that nobody holds right now, from a random start, so that
+    two runs of this suite at once (a developer and CI) rarely pick the same block."""
+    import random
+
+    bases = list(range(lo, hi - n, n))
+    random.shuffle(bases)
+    for base in bases:
+        socks = []
+        try:
+            for port in range(base, base + n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", port))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    pytest.skip(f"no {n} free UDP ports in {lo}-{hi}")
+
+
 @pytest.fixture
 def procs():
     p = Procs()
@@ -175,7 +198,7 @@ FULL = ["connecting", "waiting_healthy", "taking_control", "arming", "takeoff", 
 
 
 def test_three_vehicles_fly_from_the_ground_to_landing(procs, tmp_path):
-    port = 17100
+    port = free_ports(3, 17000, 17300)
     swarm = f"it-{uuid.uuid4().hex[:8]}"
     # the agents listen (udpin) and the mock sends to them: garbage can reach the agents' port
     procs.mock(port, tmp_path, count=3, layout=[[0.0, 0.0], [6.0, 0.0], [0.0, 6.0]], kind="udpout")
@@ -234,7 +257,8 @@ def test_three_vehicles_fly_from_the_ground_to_landing(procs, tmp_path):
 def test_pilot_mode_change_mid_flight_stops_the_agent_sending(procs, tmp_path):
     from pymavlink import mavutil
 
-    port, gcs_port = 17200, 17210
+    port = free_ports(2, 17300, 17500)
+    gcs_port = port + 1
     swarm = f"it-{uuid.uuid4().hex[:8]}"
     procs.mock(port, tmp_path, extra=("--mavlink", f"udpin:127.0.0.1:{gcs_port}"))
     cfg = _config(tmp_path, failsafe={"pilot_mode_change": "exit"})
@@ -266,7 +290,7 @@ def test_pilot_mode_change_mid_flight_stops_the_agent_sending(procs, tmp_path):
 
 
 def test_sigkill_mid_flight_vehicle_brakes_on_its_own_guided_timeout(procs, tmp_path):
-    port = 17300
+    port = free_ports(1, 17500, 17700)
     swarm = f"it-{uuid.uuid4().hex[:8]}"
     procs.mock(port, tmp_path, extra=("--param", "GUID_TIMEOUT=1.5"))
     cfg = _config(tmp_path, rule={"c1": 0.5})  # brisk steps: the vehicle is moving when killed
@@ -291,7 +315,7 @@ def test_sigkill_mid_flight_vehicle_brakes_on_its_own_guided_timeout(procs, tmp_
 
 
 def test_px4_flight_with_the_mavsdk_backend(procs, tmp_path):
-    port = 17400
+    port = free_ports(1, 17700, 17900)
     swarm = f"it-{uuid.uuid4().hex[:8]}"
     procs.mock(port, tmp_path, extra=("--autopilot", "px4"))
     cfg = _config(tmp_path)
