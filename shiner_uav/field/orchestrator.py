@@ -29,7 +29,7 @@ import psutil
 
 from shiner_uav.field.procs import Child, Supervisor
 from shiner_uav.field.progress import Progress, snapshot
-from shiner_uav.field.records import END_PHASES, SWARM_PHASES, FieldState
+from shiner_uav.field.records import END_PHASES, START_PHASES, SWARM_PHASES, FieldState
 from shiner_uav.field.scenario import Scenario, agent_config_table, dump_toml
 
 READY_PREFIX = "mock-vehicle: ready"
@@ -192,6 +192,7 @@ class Orchestrator:
         self._abort = ""
         self._events_pos: dict[Path, int] = {}
         self._gcs_tasks: dict[int, asyncio.Task[bool]] = {}
+        self._progress = Progress("off", sys.stderr, "")
         self.on_tick = on_tick
         self.darkest = np.asarray(scenario.field.darkest_ne_m, dtype=float)
         self.spawn = self.spec.layout.positions(opts.vehicles)
@@ -299,6 +300,7 @@ class Orchestrator:
     # -- the run ----------------------------------------------------------------------------------
     async def run(self, progress: Progress) -> RunResult:
         installed = self._install_signals()
+        self._progress = progress
         t0 = time.monotonic()
         try:
             self.write_files()
@@ -370,6 +372,10 @@ class Orchestrator:
         # 2. agents
         self.state.phase = "starting agents"
         for sysid in self.sysids:
+            while self._starting() >= self.spec.timeouts.start_concurrency and not self._abort:
+                await self._sleep_tick()
+                self._tick(progress)
+                self._check_children()
             if self._abort:
                 return
             d = self.out / "agents" / str(sysid)
@@ -443,6 +449,11 @@ class Orchestrator:
                 t["agents_done_s"] = now - start
                 return
 
+    def _starting(self) -> int:
+        """Agents running but not yet past arming (see FieldTimeouts.start_concurrency)."""
+        return sum(1 for i, c in self.agents.items()
+                   if c.returncode is None and self.state.tracks[i].phase in START_PHASES)
+
     def _check_children(self) -> None:
         """Abort on a mock that exited, or an agent that died or gave up unexpectedly."""
         for child in self.mocks:
@@ -512,6 +523,7 @@ class Orchestrator:
                 if any(m.returncode is not None for m in self.mocks):
                     break
                 await asyncio.sleep(TICK_S)
+                self._progress.update(snapshot(self.state, self.darkest))
             for task in self._gcs_tasks.values():
                 if not task.done():
                     task.cancel()
@@ -541,6 +553,7 @@ class Orchestrator:
             await asyncio.sleep(TICK_S)
             self._poll_events()
             self.res.sample()
+            self._progress.update(snapshot(self.state, self.darkest))
         for c in children:
             await self.sup.wait(c)
 

@@ -24,6 +24,7 @@ AUTOPILOT_FAILSAFE_EVENTS = ("fence_breach", "battery_low", "battery_critical", 
                              "ekf_failsafe", "radio_failsafe", "crash")
 """Mock events reported as failsafes in the summary (beside the setpoint timeouts)."""
 
+START_PHASES = ("starting", "connecting", "waiting_healthy", "taking_control", "arming")
 SWARM_PHASES = ("ready", "swarming")
 AIR_PHASES = ("takeoff", "ready", "swarming", "ending", "hold", "failsafe")
 END_PHASES = ("ending", "landing", "done")

@@ -135,15 +135,23 @@ class FaultPlan(_Struct, kw_only=True):
 
 
 class FieldTimeouts(_Struct, kw_only=True):
-    """Orchestrator timeouts (s): mock readiness, all airborne, landing after the last step, SIGTERM grace."""
+    """Orchestrator timeouts (s): mock readiness, all airborne, landing after the last step, SIGTERM grace.
+
+    start_concurrency: at most this many agents at once between process start and arming
+    (starting a hundred Python processes at once on two cores starves the ones talking to
+    their autopilot: command ACKs arrive late, retries collide).
+    """
 
     ready_s: float = 20.0
     takeoff_s: float = 120.0
     landing_s: float = 180.0
     grace_s: float = 5.0
+    start_concurrency: int = 6
 
     def __post_init__(self) -> None:
         require_positive(self, "ready_s", "takeoff_s", "landing_s", "grace_s")
+        if self.start_concurrency < 1:
+            raise ValueError(f"`start_concurrency` must be >= 1, got {self.start_concurrency}")
 
 
 class FieldScenario(_Struct, kw_only=True):
