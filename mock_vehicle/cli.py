@@ -214,7 +214,8 @@ async def serve(cfg: ServerConfig, quiet: bool = False) -> int:
         await server.close()
     if not quiet:
         counters = {k: v for k, v in server.counters().items() if v}
-        print(f"{PROG}: stopped; counters {counters}", file=sys.stderr, flush=True)
+        print(f"{PROG}: stopped; ticks {server.ticks}, overruns {server.tick_overruns}, "
+              f"max tick gap {1000 * server.max_tick_gap_s:.0f} ms; counters {counters}", file=sys.stderr, flush=True)
     return 0
 
 

@@ -321,6 +321,8 @@ class Server:
         self._servers: list[asyncio.AbstractServer] = []
         self.ticks = 0
         self.tick_overruns = 0
+        self.max_tick_gap_s = 0.0
+        self._last_tick_s = 0.0
 
     def log_error(self, text: str) -> None:
         """Report a problem on stderr (never raises)."""
@@ -386,7 +388,6 @@ class Server:
         record_period = 1.0 / self.cfg.record_rate_hz if self._record_writer is not None else math.inf
         next_tick = time.monotonic()
         next_record = next_tick
-        stop_task = asyncio.ensure_future(stop.wait())
         try:
             while not stop.is_set():
                 now = time.monotonic()
@@ -402,15 +403,15 @@ class Server:
                     self.tick_overruns += 1
                     next_tick = time.monotonic()
                     delay = 0
-                if delay > 0:
-                    await asyncio.wait([stop_task], timeout=delay)
-                else:
-                    await asyncio.sleep(0)
+                await asyncio.sleep(delay)  # stop is seen within one tick period
         finally:
-            stop_task.cancel()
+            pass
 
     def tick(self, now: float) -> None:
         """One tick of every vehicle: physics once for the fleet, then each autopilot."""
+        if self.ticks:
+            self.max_tick_gap_s = max(self.max_tick_gap_s, now - self._last_tick_s)
+        self._last_tick_s = now
         self.ticks += 1
         self.fleet.advance_to(now)
         for host in self.hosts:
