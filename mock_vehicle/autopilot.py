@@ -23,7 +23,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from mock_vehicle import params as P
 from mock_vehicle.faults import VehicleFaults
 from mock_vehicle.physics import Body, Limits
-from shiner_uav.core.geodesy import GeoPoint, geodetic_to_ned, ned_to_geodetic
+from mock_vehicle.geo import NedToGeodetic
+from shiner_uav.core.geodesy import GeoPoint, geodetic_to_ned
 
 ARDUPILOT = "ardupilot"
 PX4 = "px4"
@@ -169,6 +170,7 @@ class Autopilot:
         self.px4 = flavour == PX4
         self.body = body
         self.origin = origin
+        self._to_geodetic = NedToGeodetic(origin.lat_deg, origin.lon_deg, origin.alt_m)
         self.field = field
         self.sensor_name = sensor_name.encode()
         self.faults = faults
@@ -1330,9 +1332,7 @@ class Autopilot:
     def _geodetic(self) -> tuple[float, float, float]:
         t = self.body.fleet.time_s
         if t != self._geo_cache_t:
-            n, e, d = self.reported_ned()
-            lat, lon, alt = ned_to_geodetic(n, e, d, self.origin)
-            self._geo_cache = (float(lat), float(lon), float(alt))
+            self._geo_cache = self._to_geodetic(*self.reported_ned())
             self._geo_cache_t = t
         return self._geo_cache
 
@@ -1472,7 +1472,7 @@ class Autopilot:
         if self._home_ned is None:
             return None
         hn, he, hd = self._home_ned
-        lat, lon, alt = ned_to_geodetic(hn, he, hd, self.origin)
+        lat, lon, alt = self._to_geodetic(hn, he, hd)
         o = self._ekf_origin_ned or self._home_ned
         return mavlink.MAVLink_home_position_message(
             int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)), int(round(float(alt) * 1000)),
