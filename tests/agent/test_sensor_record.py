@@ -42,9 +42,10 @@ def test_file_sensor_reads_the_latest_value_and_counts_failures(tmp_path):
 
 def test_command_sensor_runs_the_command_with_a_timeout():
     clock = FakeClock()
-    ok = LocalSensor(SensorConfig(source="command", command=[sys.executable, "-c", "print('7.25 lux')"]), clock)
+    ok = LocalSensor(SensorConfig(source="command", command_timeout_s=20.0,  # generous: a loaded CI machine
+                                  command=[sys.executable, "-c", "print('7.25 lux')"]), clock)
     slow = LocalSensor(SensorConfig(source="command", command_timeout_s=0.2,
-                                    command=[sys.executable, "-c", "import time; time.sleep(5)"]), clock)
+                                    command=[sys.executable, "-c", "import time; time.sleep(30)"]), clock)
 
     async def main():
         assert await ok.read_once() == 7.25
