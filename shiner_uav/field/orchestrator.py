@@ -54,6 +54,12 @@ class FieldOptions:
     progress_stream: Any = sys.stderr
     python: str = sys.executable
     swarm: str = ""
+    # Agents run at a higher niceness than the mocks: on one machine the mock processes are the
+    # physical world and the autopilots (25 vehicles each), and the kernel's fair share would give
+    # a mock no more CPU than one agent. With a hundred agents saturating two cores the mocks
+    # starved first and every vehicle's position went stale at once (measured). On real drones
+    # each agent has its own computer and the autopilot its own.
+    agent_nice: int = 10
     mock_cmd: list[str] | None = None  # replaces `python -c <mock-vehicle main>` (tests use stand-ins)
     agent_cmd: list[str] | None = None  # replaces `python -c <shiner-uav main> agent`
 
@@ -257,7 +263,7 @@ class Orchestrator:
         self._signals += 1
         self.result.interrupted = True
         if self._signals == 1:
-            self._abort = self._abort or f"interrupted ({signal.Signals(signum).name})"
+            self._fail(f"interrupted ({signal.Signals(signum).name})")
         else:  # a second Ctrl-C: no more patience
             self.sup.kill_all_now()
         self._wake.set()
@@ -360,10 +366,10 @@ class Orchestrator:
                 if self._abort:
                     return
                 if child.returncode is not None:
-                    self._abort = f"{child.name} exited with status {child.returncode} before it was ready (see {self.out / 'mock'})"
+                    self._fail(f"{child.name} exited with status {child.returncode} before it was ready (see {self.out / 'mock'})")
                     return
                 if time.monotonic() > deadline:
-                    self._abort = f"{child.name} not ready after {self.spec.timeouts.ready_s:g} s"
+                    self._fail(f"{child.name} not ready after {self.spec.timeouts.ready_s:g} s")
                     return
                 self._tick(progress)
                 await asyncio.sleep(0.05)
@@ -380,7 +386,8 @@ class Orchestrator:
                 return
             d = self.out / "agents" / str(sysid)
             child = await self.sup.spawn(f"agent-{sysid}", self.agent_argv(sysid), log_path=d / "agent.log",
-                                         stderr_path=d / "agent.stderr.log", on_line=self._agent_sink(sysid))
+                                         stderr_path=d / "agent.stderr.log", on_line=self._agent_sink(sysid),
+                                         nice=self.opts.agent_nice)
             self.agents[sysid] = child
             self.res.add(child, "agent")
         t["agents_started_s"] = time.monotonic() - start
@@ -407,12 +414,13 @@ class Orchestrator:
                 if all(tracks[i].steps or tracks[i].phase in SWARM_PHASES for i in live) and live and \
                         any(tracks[i].steps for i in live):
                     swarm_started = now
+                    last_progress = (self.state.current_step(), now)
                     t["swarm_start_s"] = now - start
                     self.res.mark("swarm_start")
                     self.state.phase = "swarming"
                 elif now - agents_started > self.spec.timeouts.takeoff_s:
                     slow = [i for i in live if not (tracks[i].steps or tracks[i].phase in SWARM_PHASES)]
-                    self._abort = (f"take-off timeout: {len(slow)} vehicle(s) not ready after "
+                    self._fail(f"take-off timeout: {len(slow)} vehicle(s) not ready after "
                                    f"{self.spec.timeouts.takeoff_s:g} s (sysid {ids_text(slow)})")
                     return
             if swarm_started is not None and swarm_done is None:
@@ -421,7 +429,7 @@ class Orchestrator:
                     last_progress = (k, now)
                 stall_s = max(30.0, 10 * self.spec.rule.dt_s)
                 if now - last_progress[1] > stall_s and live:
-                    self._abort = f"swarm stalled at step {k} for {stall_s:g} s"
+                    self._fail(f"swarm stalled at step {k} for {stall_s:g} s")
                     return
                 if all(tracks[i].phase in END_PHASES for i in live):
                     swarm_done = now
@@ -439,7 +447,7 @@ class Orchestrator:
                     progress.note(msg)
                     self._gcs_land(faults.kill_sysid)
             if swarm_done is not None and live and now - swarm_done > self.spec.timeouts.landing_s:
-                self._abort = (f"landing timeout: agent(s) {ids_text(live)} still running "
+                self._fail(f"landing timeout: agent(s) {ids_text(live)} still running "
                                f"{self.spec.timeouts.landing_s:g} s after the last step")
                 return
             if not live:
@@ -448,6 +456,13 @@ class Orchestrator:
                     self.res.mark("swarm_end")
                 t["agents_done_s"] = now - start
                 return
+
+    def _fail(self, reason: str) -> None:
+        """End the flight early for `reason` (the first reason wins) and say so at once."""
+        if not self._abort:
+            self._abort = reason
+            self.state.notes.append(f"aborting: {reason}")
+            self._progress.note(f"aborting: {reason}")
 
     def _starting(self) -> int:
         """Agents running but not yet past arming (see FieldTimeouts.start_concurrency)."""
@@ -458,7 +473,7 @@ class Orchestrator:
         """Abort on a mock that exited, or an agent that died or gave up unexpectedly."""
         for child in self.mocks:
             if child.returncode is not None and not child.stopping:
-                self._abort = f"{child.name} exited with status {child.returncode} mid-flight"
+                self._fail(f"{child.name} exited with status {child.returncode} mid-flight")
                 return
         faults = self.spec.faults
         for sysid, child in self.agents.items():
@@ -478,7 +493,7 @@ class Orchestrator:
                 self.state.notes.append(msg)
                 self._gcs_land(sysid)
                 continue
-            self._abort = f"agent {sysid} exited with status {code} ({why})"
+            self._fail(f"agent {sysid} exited with status {code} ({why})")
             self._gcs_land(sysid)
             return
 

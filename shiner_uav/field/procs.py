@@ -31,6 +31,14 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
             os._exit(1)
 
 
+def _child_setup(nice: int) -> Callable[[], None]:
+    def setup() -> None:
+        _die_with_parent()
+        if nice:
+            os.nice(nice)
+    return setup
+
+
 if sys.platform.startswith("linux"):
     try:
         _libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
@@ -80,8 +88,9 @@ class Supervisor:
         on_line: LineSink | None = None,
         env: dict[str, str] | None = None,
         cwd: Path | None = None,
+        nice: int = 0,
     ) -> Child:
-        """Start argv in its own process group; stdout lines are tee'd to log_path and on_line."""
+        """Start argv in its own process group (niceness raised by `nice`); stdout lines go to log_path and on_line."""
         stderr = open(stderr_path, "wb") if stderr_path else asyncio.subprocess.DEVNULL
         try:
             proc = await asyncio.create_subprocess_exec(
@@ -90,7 +99,7 @@ class Supervisor:
                 stdout=asyncio.subprocess.PIPE,
                 stderr=stderr,
                 start_new_session=True,
-                preexec_fn=_die_with_parent,
+                preexec_fn=_child_setup(nice),
                 env=env,
                 cwd=cwd,
                 limit=1 << 22,

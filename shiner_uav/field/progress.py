@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections import Counter
 from typing import IO, Any
 
 import numpy as np
@@ -33,6 +34,7 @@ def snapshot(state: FieldState, darkest_ne_m: np.ndarray) -> dict[str, Any]:
         "deadline_misses": misses,
         "steps_reported": stepped,
         "agents_done": sum(1 for t in state.tracks.values() if t.process_code is not None),
+        "agent_phases": dict(Counter(t.phase for t in state.tracks.values()).most_common()),
     }
 
 
@@ -43,7 +45,11 @@ def plain_line(s: dict[str, Any]) -> str:
     return (f"field {s['elapsed_s']:6.1f}s  {s['phase']:<16} step {s['step']}/{s['steps']}  "
             f"airborne {s['airborne']}/{s['vehicles']}  median distance {med}  neighbours {nb}  "
             f"failsafes {s['failsafes']}  guided timeouts {s['guided_timeouts']}  "
-            f"deadline misses {s['deadline_misses']}")
+            f"deadline misses {s['deadline_misses']}  agents: {_phases(s)}")
+
+
+def _phases(s: dict[str, Any]) -> str:
+    return ", ".join(f"{n} {phase}" for phase, n in s["agent_phases"].items())
 
 
 class Progress:
@@ -115,4 +121,5 @@ class Progress:
         grid.add_row("failsafes", f"[{style}]{s['failsafes']}[/]  (guided timeouts {s['guided_timeouts']})")
         grid.add_row("step deadline misses", f"{s['deadline_misses']} of {s['steps_reported']}")
         grid.add_row("agents finished", f"{s['agents_done']} of {s['vehicles']}")
+        grid.add_row("agent phases", _phases(s))
         return Panel(grid, title=f"{self.title}  {s['elapsed_s']:.0f} s", expand=False)
