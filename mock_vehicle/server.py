@@ -371,9 +371,13 @@ class Server:
                     continue
                 link.host.counters["packets_in"] += 1
                 faults = link.host.faults
-                if faults is not None and faults.any_link_fault and faults.drop_rx(time.monotonic() - self.t0):
-                    link.host.counters["dropped_rx"] += 1
-                    continue
+                if faults is not None and faults.any_link_fault:
+                    if faults.drop_rx(time.monotonic() - self.t0):
+                        link.host.counters["dropped_rx"] += 1
+                        continue
+                    if faults.latency_s > 0:  # fixed delay only: a byte stream must stay in order
+                        asyncio.get_running_loop().call_later(faults.latency_s, link.feed, data, True, parser)
+                        continue
                 link.feed(data, True, parser)
         except (ConnectionError, OSError):
             pass

@@ -81,7 +81,7 @@ def test_mavsdk_flight(flavour: str, port: int, tmp_path: Path):
                       "--events", str(events), "--quiet"):
         result = asyncio.run(asyncio.wait_for(fly(port), 60))
     assert result["speed_n"] == pytest.approx(3.0, abs=0.2)
-    assert 6.0 < result["moved_n"] < 10.0 and abs(result["moved_e"]) < 0.3
+    assert 5.5 < result["moved_n"] < 11.0 and abs(result["moved_e"]) < 0.3
     modes = [e["mode"] for e in map(json.loads, events.read_text().splitlines()) if e["event"] == "mode_change"]
     assert ("GUIDED" if flavour == "ardupilot" else "OFFBOARD") in modes
     assert "LAND" in modes

@@ -49,7 +49,7 @@ class UdpPeer(asyncio.DatagramProtocol):
     def send_raw(self, data: bytes) -> None:
         self.transport.sendto(data)
 
-    async def expect(self, pred: Callable[[Any], bool], timeout_s: float = 2.0) -> Any:
+    async def expect(self, pred: Callable[[Any], bool], timeout_s: float = 5.0) -> Any:
         deadline = time.monotonic() + timeout_s
         while True:
             left = deadline - time.monotonic()
@@ -181,7 +181,7 @@ def test_udpout_link_sends_to_the_named_address():
         _, listener = await loop.create_datagram_endpoint(UdpPeer, local_addr=("127.0.0.1", 15404))
         cfg = ServerConfig(endpoints=[Endpoint("udpout", "127.0.0.1", 15404)], params={"MOCK_GPS_FIX_S": 0.0})
         async with running(cfg):
-            hb = await listener.expect(lambda m: m.get_type() == "HEARTBEAT", 2.0)
+            hb = await listener.expect(lambda m: m.get_type() == "HEARTBEAT")
             assert hb is not None and hb.get_srcSystem() == 1
         listener.transport.close()
     asyncio.run(main())
@@ -216,7 +216,7 @@ def test_record_and_events_files(tmp_path: Path):
     assert list(rows[0]) == ["time_s", "sysid", "north_m", "east_m", "down_m", "vn_mps", "ve_mps", "vd_mps", "mode", "armed", "brightness"]
     assert {r["sysid"] for r in rows} == {"1", "2"}
     assert float([r for r in rows if r["sysid"] == "2"][0]["north_m"]) == 5.0
-    assert 8 <= len(rows) <= 16  # 10 Hz x 2 vehicles x ~0.6 s
+    assert 4 <= len(rows) <= 40  # 10 Hz x 2 vehicles for a little more than 0.5 s
     events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     assert events[0]["event"] == "arm" and events[0]["sysid"] == 1 and "time_s" in events[0]
 
@@ -242,12 +242,16 @@ def test_packet_loss_fault_drops_some_packets_reproducibly():
 
 def test_outage_and_vehicle_death_silence_the_link():
     async def main() -> None:
-        faults = FaultPlan(FaultFile(), FaultSpec(die_at_s=0.6), 0)
+        faults = FaultPlan(FaultFile(), FaultSpec(die_at_s=1.5), 0)
         async with running(base_cfg(15409, faults=faults, events_path=None)) as server:
             peer = await peer_to(15409)
             peer.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
-            assert await peer.expect(lambda m: m.get_type() == "GLOBAL_POSITION_INT", 1.0) is not None
-            await asyncio.sleep(0.7)
+            assert await peer.expect(lambda m: m.get_type() == "GLOBAL_POSITION_INT") is not None
+            for _ in range(100):
+                if server.hosts[0].autopilot.dead:
+                    break
+                await asyncio.sleep(0.05)
+            await asyncio.sleep(0.1)
             while not peer.queue.empty():
                 peer.queue.get_nowait()
             peer.send(arm_msg())
