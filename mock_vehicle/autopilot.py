@@ -297,25 +297,29 @@ class Autopilot:
         return int(max(0.0, self._t()) * 1000) & 0xFFFFFFFF
 
     def _apply_limits(self) -> None:
+        """Physics limits from the parameters (clamped to small positive minimums, as the
+        autopilots clamp nonsense values, so a bad PARAM_SET cannot break the vehicle)."""
+        def at_least(value: float, low: float) -> float:
+            return value if math.isfinite(value) and value > low else low
+
         if self.px4:
-            limits = Limits(
-                speed_xy_mps=self._speed_override_mps or self._p("MPC_XY_VEL_MAX"),
-                climb_mps=self._p("MPC_Z_VEL_MAX_UP"), descent_mps=self._p("MPC_Z_VEL_MAX_DN"),
-                accel_xy_mps2=self._p("MPC_ACC_HOR"), accel_z_mps2=self._p("MPC_ACC_UP_MAX"),
-                tau_s=self._p("MOCK_TAU_S"),
-            )
+            speed = self._speed_override_mps or self._p("MPC_XY_VEL_MAX")
+            climb, descent = self._p("MPC_Z_VEL_MAX_UP"), self._p("MPC_Z_VEL_MAX_DN")
+            accel_xy, accel_z = self._p("MPC_ACC_HOR"), self._p("MPC_ACC_UP_MAX")
         else:
             up = self._p("PILOT_SPEED_UP") / 100.0
             dn = self._p("PILOT_SPEED_DN") / 100.0 or up
-            limits = Limits(
-                speed_xy_mps=self._speed_override_mps or self._p("WPNAV_SPEED") / 100.0,
-                climb_mps=max(up, self._p("WPNAV_SPEED_UP") / 100.0), descent_mps=max(dn, self._p("WPNAV_SPEED_DN") / 100.0),
-                accel_xy_mps2=self._p("WPNAV_ACCEL") / 100.0, accel_z_mps2=self._p("PILOT_ACCEL_Z") / 100.0,
-                tau_s=self._p("MOCK_TAU_S"),
-            )
-        self.body.set_limits(limits)
+            speed = self._speed_override_mps or self._p("WPNAV_SPEED") / 100.0
+            climb = max(up, self._p("WPNAV_SPEED_UP") / 100.0)
+            descent = max(dn, self._p("WPNAV_SPEED_DN") / 100.0)
+            accel_xy, accel_z = self._p("WPNAV_ACCEL") / 100.0, self._p("PILOT_ACCEL_Z") / 100.0
+        self.body.set_limits(Limits(
+            speed_xy_mps=at_least(speed, 0.2), climb_mps=at_least(climb, 0.1), descent_mps=at_least(descent, 0.1),
+            accel_xy_mps2=at_least(accel_xy, 0.5), accel_z_mps2=at_least(accel_z, 0.5),
+            tau_s=at_least(self._p("MOCK_TAU_S"), 0.02),
+        ))
         self.body.set_environment(
-            (self._p("MOCK_WIND_N"), self._p("MOCK_WIND_E"), 0.0), self._p("MOCK_GUST"), self._p("MOCK_GPS_NOISE")
+            (self._p("MOCK_WIND_N"), self._p("MOCK_WIND_E"), 0.0), abs(self._p("MOCK_GUST")), abs(self._p("MOCK_GPS_NOISE"))
         )
 
     def _pos(self) -> tuple[float, float, float]:
@@ -652,7 +656,7 @@ class Autopilot:
         if target_down >= self._pos()[2] - 0.01:
             return FAILED
         self._controller = src
-        self._start_takeoff(target_down, self._p("WPNAV_SPEED_UP") / 100.0, alt_m)
+        self._start_takeoff(target_down, max(0.5, self._p("WPNAV_SPEED_UP") / 100.0), alt_m)
         return ACCEPTED
 
     def _px4_takeoff(self, alt_amsl_m: float, src: tuple[int, int]) -> int:
@@ -674,7 +678,7 @@ class Autopilot:
         home = self._home_ned or self._pos()
         target = self._px4_takeoff_down if self._px4_takeoff_down is not None else home[2] - self._p("MIS_TAKEOFF_ALT")
         self._px4_takeoff_down = None
-        self._start_takeoff(target, self._p("MPC_TKO_SPEED"), home[2] - target)
+        self._start_takeoff(target, max(0.5, self._p("MPC_TKO_SPEED")), home[2] - target)
 
     def _start_takeoff(self, target_down: float, rate_mps: float, alt_m: float) -> None:
         n, e, _ = self._pos()

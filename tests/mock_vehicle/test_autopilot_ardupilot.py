@@ -475,3 +475,14 @@ def test_unhandled_messages_are_counted():
     h = Harness()
     h.send(mavlink.MAVLink_ping_message(0, 0, 0, 0))
     assert h.ap.counters["ignored_message"] == 1
+
+
+def test_nonsense_parameter_values_do_not_break_the_vehicle():
+    h = Harness(params={"WPNAV_SPEED": 0, "WPNAV_ACCEL": -5})
+    h.send(mavlink.MAVLink_param_set_message(1, 1, b"PILOT_SPEED_UP", -100, mavlink.MAV_PARAM_TYPE_INT16))
+    h.send(mavlink.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED_UP", 0, mavlink.MAV_PARAM_TYPE_REAL32))
+    h.command(SET_MODE, 1, GUIDED)
+    h.command(ARM, 1)
+    assert h.command(TAKEOFF, 0, 0, 0, 0, 0, 0, 2) == ACCEPTED
+    h.run(30.0)
+    assert h.alt_m() == pytest.approx(2.0, abs=0.2)
