@@ -103,3 +103,13 @@ def test_wind_and_gps_noise_are_seeded():
     assert not np.array_equal(a[1], c[1])
     assert a[0][0, 0] > 0.5  # the wind pushed it downwind (velocity hold, no position hold)
     assert 0.0 < np.abs(a[1]).max() < 3.0
+
+
+def test_sans_io_core_imports_no_transport():
+    import subprocess
+    import sys
+
+    code = ("import sys, mock_vehicle.autopilot, mock_vehicle.physics, mock_vehicle.faults; "
+            "print([m for m in ('socket', 'asyncio', 'selectors') if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.stdout.strip() == "[]", out.stderr
