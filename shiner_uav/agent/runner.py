@@ -211,8 +211,11 @@ class AgentRunner:
                 await self.link.set_mode(str(cmd.arg))
             else:  # pragma: no cover - the lifecycle only emits the names above
                 error = f"unknown command {cmd.name}"
-        except (LinkError, OSError, ValueError, asyncio.TimeoutError) as exc:
-            error = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - any failure is a failed command, never a stuck lifecycle
+            text = str(exc).splitlines()[0] if str(exc) else ""
+            error = text if isinstance(exc, LinkError) else f"{type(exc).__name__}: {text}".rstrip(": ")
         if self._exit is None:
             await self._handle(self.lifecycle.command_done(cmd.id, error, self.clock.now()))
 

@@ -17,11 +17,22 @@ from typing import Any
 from shiner_uav.config import ConfigError, UsageError, config_dir
 
 DEFAULT_CONFIG = "agent.toml"
+EPILOG = """\
+lifecycle: connecting, waiting_healthy, taking_control, arming, takeoff, ready (--wait-swarm),
+swarming, ending, landing, done; hold (own position/sensor stale: zero velocity, then land) and
+failsafe (pilot changed the mode: stop sending, wait or exit; heartbeat lost: stop, reconnect).
+SIGINT/SIGTERM: the end action (land by default), then exit; a second signal exits at once.
+
+exit status: 0 end action completed (landed and disarmed), 1 could not connect / get healthy /
+arm / land, 2 bad flag or config, 3 a pilot took over, 4 a failsafe ended the flight (stale data,
+battery, take-off), 5 autopilot heartbeat lost, 130 a second signal.
+"""
 
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("agent", help="fly one vehicle of the swarm (companion computer)",
-                              description=__doc__)
+                              description=__doc__, epilog=EPILOG,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sysid", type=int, required=True, help="the vehicle's MAVLink system id (1-255)")
     p.add_argument("--connect", required=True,
                    help="MAVLink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/ttyX,BAUD")

@@ -427,3 +427,25 @@ def test_no_fresh_neighbours_carries_on_with_environment_alone(harness):
         assert fs and fs[-1]["action"] == "environment_only"
 
     run_async(main())
+
+
+def test_an_unexpected_exception_in_a_command_is_a_failed_command_not_a_hang(harness):
+    async def main():
+        h = harness()
+        h.add(1, steps=2)
+        link = h.links[1]
+        original = link.set_mode
+        calls = []
+
+        async def flaky(mode):
+            calls.append(mode)
+            if len(calls) == 1:
+                raise RuntimeError("backend bug")
+            await original(mode)
+
+        link.set_mode = flaky
+        codes = await h.run_until_done(60)
+        assert codes == {1: EXIT_OK} and calls == ["LAND", "LAND"]
+        assert any("RuntimeError: backend bug" in e.get("message", "") for e in h.of(1, "info"))
+
+    run_async(main())
