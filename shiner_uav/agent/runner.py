@@ -82,9 +82,6 @@ class AgentRunner:
                                          "deadline_misses": 0}
         self.rule_v_ne = np.zeros(2)
         self.last_sent: tuple[float, float, float] | None = None
-        self.send_times: list[float] = []  # for the benchmark: when setpoints went out
-        self.step_compute_s: list[float] = []
-        self.neighbour_ages_s: list[float] = []
         self._seq = 0
         self._next_send_s = 0.0
         self._next_publish_s = 0.0
@@ -243,9 +240,6 @@ class AgentRunner:
         self.link.send_velocity_ned(*v)
         self.last_sent = v
         self.counters["setpoints"] += 1
-        self.send_times.append(now)
-        if len(self.send_times) > 100_000:
-            del self.send_times[:50_000]
         self._next_send_s = _next_slot(self._next_send_s, self.resend_period_s, now)
 
     def _publish(self, state: VehicleState) -> None:
@@ -291,8 +285,6 @@ class AgentRunner:
         ages = [round(n.age_s, 4) for n in used]
         self.counters["steps"] += 1
         self.counters["deadline_misses"] += int(miss)
-        self.step_compute_s.append(compute_s)
-        self.neighbour_ages_s.extend(n.age_s for n in used)
         has = bool(used)
         if not has and self._had_neighbours is not False:
             self._log({"event": "failsafe", "kind": "no_neighbours", "action": "environment_only"})
