@@ -6,8 +6,7 @@ r = 0.2 m each agent has about a dozen neighbours, pi r^2 * 100 = 12.6), the rul
 of configs/scenarios/paper-fig2.toml (C1 = C2 = 0.1, r = 0.2, w = 20, s = 0.08),
 and the paper's cone field |p - rho| scaled by 1 / side (at N = 100 it is the
 paper's field exactly; at larger N the brightness, hence the step length, spans
-the paper's range instead of growing with the square, so the density holds
-over the timed steps).
+the paper's range instead of growing with the square).
 
 A timed step is what the simulator does per step: draw the noise (core.rule.draw_noise)
 and advance every agent (shiner_uav.sim.simulator.swarm_step: neighbour search,
@@ -16,7 +15,10 @@ start positions with fresh noise: with w = 20 the swarm contracts as it runs (at
 N = 1000 the neighbours per agent grow from 12 to ~60 in a hundred steps), and the
 benchmark is meant at the paper's density, not at whatever density a long run reaches.
 The dense O(N^2) oracle is timed the same way with the simulator's neighbour search
-swapped for core.neighbours.dense_neighbour_pairs.
+swapped for core.neighbours.dense_neighbour_pairs: dense_oracle_ratio_at_1000 is
+(dense step time) / (fast step time), > 1 when the oracle is slower, and
+dense_oracle_search_ratio_at_1000 the same for the neighbour search alone.
+Times are medians over the timed steps; agent_steps_per_s = N / median step time.
 """
 
 from __future__ import annotations
@@ -34,30 +36,45 @@ DEFAULT_SIZES = (100, 1_000, 10_000, 100_000)
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
-def limit_to_one_core() -> str:
-    """Run this process on one core; returns a note saying how.
+@contextmanager
+def one_core() -> Iterator[str]:
+    """Run the block on one core; yields a note saying how, and undoes it afterwards.
 
     Thread-pool variables are set to 1 (they only bind libraries loaded after
-    this call), threadpoolctl limits already-loaded BLAS/OpenMP pools if it is
+    this point), threadpoolctl limits already-loaded BLAS/OpenMP pools if it is
     installed, and the CPU affinity pins every thread of the process to one CPU,
     which holds whatever was imported before.
     """
-    notes = []
+    notes = ["OMP/OPENBLAS/MKL_NUM_THREADS=1"]
+    saved_env = {var: os.environ.get(var) for var in _THREAD_VARS}
     for var in _THREAD_VARS:
-        os.environ.setdefault(var, "1")
-    notes.append("OMP/OPENBLAS/MKL_NUM_THREADS=1")
+        os.environ[var] = "1"
+    limits = None
     try:
         from threadpoolctl import threadpool_limits
 
-        threadpool_limits(1)
+        limits = threadpool_limits(1)
         notes.append("threadpoolctl limits=1")
     except ImportError:
         notes.append("threadpoolctl not installed")
+    saved_cpus = None
     if hasattr(os, "sched_setaffinity"):
-        cpu = min(os.sched_getaffinity(0))
+        saved_cpus = os.sched_getaffinity(0)
+        cpu = min(saved_cpus)
         os.sched_setaffinity(0, {cpu})
         notes.append(f"affinity pinned to CPU {cpu}")
-    return "; ".join(notes)
+    try:
+        yield "; ".join(notes)
+    finally:
+        if saved_cpus is not None:
+            os.sched_setaffinity(0, saved_cpus)
+        if limits is not None:
+            limits.restore_original_limits()
+        for var, value in saved_env.items():
+            if value is None:
+                os.environ.pop(var, None)
+            else:
+                os.environ[var] = value
 
 
 def cpu_model() -> str:
@@ -222,16 +239,40 @@ def bench_dense(n: int, steps: int, seed: int, min_time_s: float) -> float:
     return _median(times)
 
 
+def search_ratio(n: int, seed: int, repeats: int = 7) -> float:
+    """(dense_neighbour_pairs time) / (neighbour_pairs time) on the start swarm of size n."""
+    from shiner_uav.core.neighbours import dense_neighbour_pairs, neighbour_pairs
+
+    positions, _, params, _ = paper_swarm(n, seed)
+
+    def median_time(search: Callable) -> float:
+        search(positions, params.radius_m)  # warm-up
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            search(positions, params.radius_m)
+            times.append(time.perf_counter() - t0)
+        return _median(times)
+
+    return median_time(dense_neighbour_pairs) / median_time(neighbour_pairs)
+
+
 def run_benchmark(
     sizes: tuple[int, ...] = DEFAULT_SIZES,
     steps: int = 20,
     seed: int = 1,
     min_time_s: float = 0.3,
     dense_n: int | None = 1_000,
-    one_core: bool = True,
+    limit_cores: bool = True,
 ) -> dict:
     """The whole benchmark as a JSON-ready dict (see the module docstring)."""
-    note = limit_to_one_core() if one_core else "not limited"
+    if not limit_cores:
+        return _run(sizes, steps, seed, min_time_s, dense_n, "not limited")
+    with one_core() as note:
+        return _run(sizes, steps, seed, min_time_s, dense_n, note)
+
+
+def _run(sizes: tuple[int, ...], steps: int, seed: int, min_time_s: float, dense_n: int | None, note: str) -> dict:
     import numpy as np
     import scipy
 
@@ -252,6 +293,7 @@ def run_benchmark(
         dense_s = bench_dense(dense_n, max(3, steps // 4), seed, min_time_s / 2)
         report[f"dense_oracle_step_s_at_{dense_n}"] = dense_s
         report[f"dense_oracle_ratio_at_{dense_n}"] = dense_s / fast.median_step_s
+        report[f"dense_oracle_search_ratio_at_{dense_n}"] = search_ratio(dense_n, seed)
     if 1_000 in by_n:
         base = by_n[1_000].ns_per_agent_step
         for r in report["results"]:

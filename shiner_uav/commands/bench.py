@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         min_time_s=args.min_time,
         dense_n=None if args.no_dense else 1_000,
-        one_core=not args.all_cores,
+        limit_cores=not args.all_cores,
     )
     if args.json:
         print(json.dumps(report))
@@ -83,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
     if "dense_oracle_ratio_at_1000" in report:
         print(
             f"dense O(N^2) oracle at N = 1000: {report['dense_oracle_step_s_at_1000'] * 1e3:.3f} ms/step, "
-            f"{report['dense_oracle_ratio_at_1000']:.1f}x the fast step"
+            f"{report['dense_oracle_ratio_at_1000']:.1f}x the fast step "
+            f"(neighbour search alone: {report['dense_oracle_search_ratio_at_1000']:.1f}x)"
         )
     return 0
