@@ -167,3 +167,16 @@ def test_killed_agent_is_an_expected_fault_and_its_vehicle_is_landed_by_the_gcs(
     assert summary["landed"] == 4
     assert summary["agents"]["2"]["exit_code"] == -signal.SIGKILL
     assert any("SIGKILLed agent 2" in n for n in summary["notes"])
+
+
+def test_children_can_be_started_nicer_than_the_orchestrator() -> None:
+    async def main() -> int:
+        sup = Supervisor()
+        lines: list[str] = []
+        child = await sup.spawn("nice", [sys.executable, "-c", "import os; print(os.nice(0))"], on_line=lines.append,
+                                nice=7)
+        await sup.wait(child)
+        sup.close()
+        return int(lines[0])
+
+    assert asyncio.run(main()) == os.nice(0) + 7
