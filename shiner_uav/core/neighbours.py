@@ -10,7 +10,8 @@ tested once. Those candidate ranges are contiguous in the sorted order, so they
 are generated with np.repeat, tested in chunks of agents that stay in cache, and
 kept if |p_j - p_i| <= r exactly as the dense oracle decides it. A swarm spread
 so thin that the grid would have more than 16 cells per agent (or a radius of 0,
-or non-finite positions) goes to scipy's k-d tree instead.
+or non-finite positions), and a swarm of fewer than 256 agents, where the tree is
+faster, go to scipy's k-d tree instead.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from scipy.spatial import cKDTree
 _CELLS_PER_RADIUS = 2  # cell side r/2: 12.5 candidates per agent at ~6 pairs (side r: 18)
 _MAX_CELLS_PER_AGENT = 16  # sparser than this: the k-d tree
 _CHUNK = 4096  # agents per block of candidate generation (temporaries stay in L2)
+_KDTREE_BELOW = 256  # fewer agents: the k-d tree is faster (the grid costs ~40 us of numpy calls)
 
 
 def neighbour_pairs(positions_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -99,7 +101,7 @@ def _directed(positions_m: np.ndarray, radius_m: float, with_offsets: bool):
     if n < 2:
         empty = np.empty(0, dtype=np.intp)
         return empty, empty, (np.empty((0, 2)) if with_offsets else None)
-    found = _grid_half_pairs(positions_m, radius_m, with_offsets)
+    found = None if n < _KDTREE_BELOW else _grid_half_pairs(positions_m, radius_m, with_offsets)
     if found is None:
         pairs = cKDTree(positions_m).query_pairs(radius_m, output_type="ndarray")
         owner, other = _both_directions(pairs)

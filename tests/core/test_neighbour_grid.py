@@ -14,6 +14,14 @@ from shiner_uav.core.neighbours import (
 )
 
 
+@pytest.fixture(autouse=True, params=["grid", "default"])
+def search_path(request, monkeypatch):
+    """Every test runs with the grid forced (even for tiny swarms) and with the default choice."""
+    if request.param == "grid":
+        monkeypatch.setattr(neighbours, "_KDTREE_BELOW", 0)
+    return request.param
+
+
 def as_set(owner, other):
     return set(zip(owner.tolist(), other.tolist()))
 
