@@ -46,11 +46,13 @@ def hammer(offset_m: np.ndarray, spacing_m: float) -> np.ndarray:
     card(N_i)), rather than a NaN or a push in an arbitrary fixed direction.
     """
     offset_m = np.asarray(offset_m, dtype=float)
-    length = np.hypot(offset_m[:, 0], offset_m[:, 1])
-    scale = np.zeros_like(length)
-    nonzero = length > 0.0
-    scale[nonzero] = (length[nonzero] - spacing_m) / length[nonzero]
-    return offset_m * scale[:, None]
+    return offset_m * _hammer_scale(offset_m[:, 0], offset_m[:, 1], spacing_m)[:, None]
+
+
+def _hammer_scale(north_m: np.ndarray, east_m: np.ndarray, spacing_m: float) -> np.ndarray:
+    """(|z| - s) / |z| per offset, 0 where |z| = 0 (sqrt of squares: np.hypot is ~8x slower)."""
+    length = np.sqrt(north_m * north_m + east_m * east_m)
+    return np.divide(length - spacing_m, length, out=np.zeros_like(length), where=length > 0.0)
 
 
 def speed_sigma_m(brightness: np.ndarray, params: RuleParams) -> np.ndarray:
@@ -66,9 +68,10 @@ def social_pull(n_agents: int, owner: np.ndarray, offset_m: np.ndarray, spacing_
     total = np.zeros((n_agents, 2))
     if len(owner) == 0:
         return total
-    pushed = hammer(offset_m, spacing_m)
-    total[:, 0] = np.bincount(owner, weights=pushed[:, 0], minlength=n_agents)
-    total[:, 1] = np.bincount(owner, weights=pushed[:, 1], minlength=n_agents)
+    north, east = offset_m[:, 0], offset_m[:, 1]
+    scale = _hammer_scale(north, east, spacing_m)  # hammer(offset_m), one column at a time
+    total[:, 0] = np.bincount(owner, weights=north * scale, minlength=n_agents)
+    total[:, 1] = np.bincount(owner, weights=east * scale, minlength=n_agents)
     count = np.bincount(owner, minlength=n_agents)
     has = count > 0
     total[has] /= count[has, None]
@@ -101,7 +104,8 @@ def shiner_step(
         raise ValueError(f"noise is for {noise.speed.shape[0]} agents, brightness for {n}")
     owner = np.asarray(owner, dtype=np.intp).reshape(-1)
     offset_m = np.asarray(offset_m, dtype=float).reshape(-1, 2)
-    step_m = speed_sigma_m(brightness, params) * np.hypot(noise.speed[:, 0], noise.speed[:, 1])
+    sx, sy = noise.speed[:, 0], noise.speed[:, 1]
+    step_m = speed_sigma_m(brightness, params) * np.sqrt(sx * sx + sy * sy)
     weight = params.effective_weight
     if weight > 0.0:
         pull = social_pull(n, owner, offset_m, params.spacing_m)
