@@ -172,8 +172,6 @@ def phase_times_ms(positions, field_, params, rng, repeats: int = 5) -> dict[str
 
     owner, other = timed("neighbour_pairs", lambda: neighbours.neighbour_pairs(positions, params.radius_m))
     offsets = timed("pair_offsets", lambda: neighbours.pair_offsets(positions, owner, other))
-    if hasattr(neighbours, "neighbour_offsets"):  # pairs and offsets in one pass
-        timed("neighbour_offsets", lambda: neighbours.neighbour_offsets(positions, params.radius_m))
     brightness = timed("brightness", lambda: field_.brightness(positions))
     noise = timed("draw_noise", lambda: draw_noise(rng, n))
     timed("shiner_step", lambda: shiner_step(brightness, owner, offsets, params, noise))
@@ -186,24 +184,12 @@ def dense_neighbour_search() -> Iterator[None]:
     from shiner_uav.core import neighbours
     from shiner_uav.sim import simulator
 
-    saved = {}
-
-    def dense_offsets(positions, radius_m):
-        owner, other = neighbours.dense_neighbour_pairs(positions, radius_m)
-        return owner, other, neighbours.pair_offsets(positions, owner, other)
-
-    swaps = {"neighbour_pairs": neighbours.dense_neighbour_pairs, "neighbour_offsets": dense_offsets}
-    for name, dense in swaps.items():
-        if hasattr(simulator, name):
-            saved[name] = getattr(simulator, name)
-            setattr(simulator, name, dense)
-    if not saved:
-        raise RuntimeError("shiner_uav.sim.simulator has no neighbour search to swap")
+    fast = simulator.neighbour_pairs
+    simulator.neighbour_pairs = neighbours.dense_neighbour_pairs
     try:
         yield
     finally:
-        for name, original in saved.items():
-            setattr(simulator, name, original)
+        simulator.neighbour_pairs = fast
 
 
 def bench_size(n: int, steps: int, seed: int, min_time_s: float, phases: bool = True) -> SizeResult:

@@ -31,18 +31,28 @@ def neighbour_pairs(positions_m: np.ndarray, radius_m: float) -> tuple[np.ndarra
     positions_m is (N, 2). Each unordered pair appears twice, once per direction:
     first every pair (i, j), then the same pairs as (j, i). Near-linear in N.
     """
-    owner, other, _ = _directed(positions_m, radius_m, with_offsets=False)
+    positions_m = np.ascontiguousarray(positions_m, dtype=np.float64).reshape(-1, 2)
+    n = len(positions_m)
+    if n < 2:
+        empty = np.empty(0, dtype=np.intp)
+        return empty, empty
+    found = None if n < _KDTREE_BELOW else _grid_half_pairs(positions_m, radius_m)
+    if found is None:
+        return _both_directions(cKDTree(positions_m).query_pairs(radius_m, output_type="ndarray"))
+    # Write each output once: the pairs (i, j), then the same pairs reversed.
+    order, parts_i, parts_j = found
+    half = sum(len(p) for p in parts_i)
+    owner = np.empty(2 * half, dtype=np.intp)
+    other = np.empty(2 * half, dtype=np.intp)
+    s = 0
+    for i, j in zip(parts_i, parts_j):
+        e = s + len(i)
+        np.take(order, i, out=owner[s:e])
+        np.take(order, j, out=other[s:e])
+        s = e
+    owner[half:] = other[:half]
+    other[half:] = owner[:half]
     return owner, other
-
-
-def neighbour_offsets(positions_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """neighbour_pairs plus their (K, 2) offsets p_other - p_owner in metres.
-
-    The offsets equal pair_offsets(positions_m, owner, other) bit for bit; they come
-    free from the distance test, so this saves the simulator a gather of K rows.
-    """
-    owner, other, offsets = _directed(positions_m, radius_m, with_offsets=True)
-    return owner, other, offsets
 
 
 def dense_neighbour_pairs(positions_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -94,47 +104,11 @@ def _radius_sq_limit(radius_m: float) -> float:
     return t
 
 
-def _directed(positions_m: np.ndarray, radius_m: float, with_offsets: bool):
-    """(owner, other, offsets or None), each unordered pair once per direction."""
-    positions_m = np.ascontiguousarray(positions_m, dtype=np.float64).reshape(-1, 2)
-    n = len(positions_m)
-    if n < 2:
-        empty = np.empty(0, dtype=np.intp)
-        return empty, empty, (np.empty((0, 2)) if with_offsets else None)
-    found = None if n < _KDTREE_BELOW else _grid_half_pairs(positions_m, radius_m, with_offsets)
-    if found is None:
-        pairs = cKDTree(positions_m).query_pairs(radius_m, output_type="ndarray")
-        owner, other = _both_directions(pairs)
-        offsets = pair_offsets(positions_m, owner, other) if with_offsets else None
-        return owner, other, offsets
-    # Write each output once: the pairs (i, j), then the same pairs reversed.
-    order, parts_i, parts_j, parts_dz = found
-    half = sum(len(p) for p in parts_i)
-    owner = np.empty(2 * half, dtype=np.intp)
-    other = np.empty(2 * half, dtype=np.intp)
-    offsets = np.empty(2 * half, dtype=np.complex128) if with_offsets else None
-    s = 0
-    for k, (i, j) in enumerate(zip(parts_i, parts_j)):
-        e = s + len(i)
-        np.take(order, i, out=owner[s:e])
-        np.take(order, j, out=other[s:e])
-        if offsets is not None:
-            offsets[s:e] = parts_dz[k]
-        s = e
-    owner[half:] = other[:half]
-    other[half:] = owner[:half]
-    if offsets is None:
-        return owner, other, None
-    np.negative(offsets[:half], out=offsets[half:])
-    return owner, other, offsets.view(np.float64).reshape(-1, 2)
-
-
-def _grid_half_pairs(positions_m: np.ndarray, radius_m: float, with_offsets: bool):
+def _grid_half_pairs(positions_m: np.ndarray, radius_m: float):
     """Unordered pairs within radius_m on the cell grid (see the module docstring).
 
-    Returns (order, i parts, j parts, offset parts) where i < j index the agents
-    sorted by cell (order maps them back) and offsets are p_j - p_i as complex;
-    or None when the grid does not suit the input (the caller uses the k-d tree).
+    Returns (order, i parts, j parts) where i < j index the agents sorted by
+    cell (order maps them back); or None when the grid does not suit the input (the caller uses the k-d tree).
     """
     n = len(positions_m)
     k = _CELLS_PER_RADIUS
@@ -162,7 +136,6 @@ def _grid_half_pairs(positions_m: np.ndarray, radius_m: float, with_offsets: boo
     limit = _radius_sq_limit(radius_m)
     parts_i: list[np.ndarray] = []
     parts_j: list[np.ndarray] = []
-    parts_dz: list[np.ndarray] = []
     for a0 in range(0, n, _CHUNK):
         a1 = min(n, a0 + _CHUNK)
         cid = cell_id[a0:a1]
@@ -189,6 +162,4 @@ def _grid_half_pairs(positions_m: np.ndarray, radius_m: float, with_offsets: boo
         keep = np.flatnonzero(d2 <= limit)
         parts_i.append(i[keep])
         parts_j.append(j[keep])
-        if with_offsets:
-            parts_dz.append(dz[keep])
-    return order, parts_i, parts_j, parts_dz
+    return order, parts_i, parts_j

@@ -8,7 +8,6 @@ import pytest
 from shiner_uav.core import neighbours
 from shiner_uav.core.neighbours import (
     dense_neighbour_pairs,
-    neighbour_offsets,
     neighbour_pairs,
     pair_offsets,
 )
@@ -31,10 +30,7 @@ def check_against_oracle(points, radius_m):
     assert owner.dtype == np.intp and other.dtype == np.intp
     assert len(as_set(owner, other)) == len(owner), "a pair was found twice"
     assert as_set(owner, other) == as_set(*dense_neighbour_pairs(points, radius_m))
-    o2, t2, offsets = neighbour_offsets(points, radius_m)
-    assert np.array_equal(o2, owner) and np.array_equal(t2, other)
     expected = np.asarray(points, dtype=float)[other] - np.asarray(points, dtype=float)[owner]
-    assert np.array_equal(offsets, expected)  # bit for bit
     assert np.array_equal(pair_offsets(points, owner, other), expected)
 
 
