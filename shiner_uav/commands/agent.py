@@ -127,8 +127,23 @@ class LogEmitter:
         return f"{head} {kind}: {rest.get('message', rest)}"
 
 
+def _limit_malloc_arenas(arenas: int = 2) -> None:
+    """glibc: at most `arenas` malloc arenas. Zenoh's many threads call into Python and would
+    otherwise each grow an arena of their own (measured: RSS +15 MB over two minutes, then flat)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-8, arenas)  # M_ARENA_MAX
+    except (OSError, AttributeError):  # not glibc: nothing to tune
+        pass
+
+
 def run(args: argparse.Namespace) -> int:
     _check_args(args)
+    _limit_malloc_arenas()
     from shiner_uav.agent.config import load_agent_config
 
     cfg = load_agent_config(args.config or (config_dir() / DEFAULT_CONFIG))
