@@ -26,6 +26,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--mock-processes", type=int, help="run the mock vehicles in K processes")
     p.add_argument("--base-port", type=int, default=0,
                    help="first UDP port (vehicle i uses P+i-1, its GCS link P+N+i-1); default: a free block")
+    p.add_argument("--zenoh", choices=("peer", "router"), default="peer",
+                   help="peer: the agents' own Zenoh mesh (default); router: one local router, agents as clients")
     p.add_argument("--animate", action="store_true", help="also write swarm.gif")
     p.add_argument("--progress", action="store_true", help="live progress even when not on a terminal")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -62,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
         seed=spec.seed if args.seed is None else args.seed,
         autopilot=args.autopilot or spec.autopilot, backend=args.backend or spec.backend,
         mock_processes=args.mock_processes or spec.mock.processes, base_port=args.base_port,
-        progress=mode, progress_stream=stream,
+        progress=mode, progress_stream=stream, zenoh=args.zenoh,
     )
     summary = run_field(scenario, opts, animate=args.animate)
     if args.json:

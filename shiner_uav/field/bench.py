@@ -83,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mock-processes", type=int, default=0, help="mock processes (default: one per 25 vehicles)")
     p.add_argument("--out", type=Path, default=Path("field-out/bench"))
     p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
+    p.add_argument("--zenoh", choices=("peer", "router"), default="peer", help="see shiner-uav field --zenoh")
     p.add_argument("--json", action="store_true", help="print the rows as JSON instead of a table")
     args = p.parse_args(argv)
     try:
@@ -99,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
             out=args.out / f"n{n}", vehicles=n, steps=args.steps or scenario.spec.steps, seed=scenario.spec.seed,
             autopilot=scenario.spec.autopilot, backend=args.backend,
             mock_processes=args.mock_processes or max(1, (n + 24) // 25), progress="plain",
-            progress_stream=sys.stderr,
+            progress_stream=sys.stderr, zenoh=args.zenoh,
         )
         summary = run_field(scenario, opts)
         rows.append(row(summary))

@@ -35,6 +35,10 @@ from shiner_uav.field.scenario import Scenario, agent_config_table, dump_toml
 READY_PREFIX = "mock-vehicle: ready"
 MOCK_BOOT = "import sys; from mock_vehicle.cli import main; sys.exit(main())"
 AGENT_BOOT = "import sys; from shiner_uav.cli import main; sys.exit(main())"
+ROUTER_BOOT = (
+    "import sys, threading, zenoh; s = zenoh.open(zenoh.Config.from_file(sys.argv[1])); "
+    "print('zenoh router: ready', flush=True); threading.Event().wait()"
+)
 TICK_S = 0.25
 
 
@@ -60,6 +64,9 @@ class FieldOptions:
     # starved first and every vehicle's position went stale at once (measured). On real drones
     # each agent has its own computer and the autopilot its own.
     agent_nice: int = 10
+    # "peer": the agents' own Zenoh peer mesh (default config, as on real drones). "router": one
+    # Zenoh router process on loopback and the agents as its clients (N sessions instead of N^2/2).
+    zenoh: str = "peer"
     mock_cmd: list[str] | None = None  # replaces `python -c <mock-vehicle main>` (tests use stand-ins)
     agent_cmd: list[str] | None = None  # replaces `python -c <shiner-uav main> agent`
 
@@ -103,6 +110,15 @@ def free_port_block(count: int, low: int = 20000, high: int = 60000) -> int:
             for s in socks:
                 s.close()
     raise RuntimeError("no free block of UDP ports found")
+
+
+def free_tcp_port() -> int:
+    """A free TCP port on 127.0.0.1 (the kernel's pick)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
 
 def chunks(n: int, k: int) -> list[range]:
@@ -178,8 +194,7 @@ class ResourceMonitor:
 class Orchestrator:
     """One field run. Create, then `await run()`; the RunResult says what happened."""
 
-    def __init__(self, scenario: Scenario, opts: FieldOptions,
-                 on_tick: Callable[[FieldState], None] | None = None) -> None:
+    def __init__(self, scenario: Scenario, opts: FieldOptions) -> None:
         self.sc = scenario
         self.spec = scenario.spec
         self.opts = opts
@@ -190,16 +205,17 @@ class Orchestrator:
         self.res = ResourceMonitor()
         self.agents: dict[int, Child] = {}
         self.mocks: list[Child] = []
+        self.router: Child | None = None
         self.swarm = opts.swarm or f"field-{os.getpid()}-{secrets.token_hex(3)}"
         self.base_port = opts.base_port or free_port_block(2 * opts.vehicles)
         self.gcs_base_port = self.base_port + opts.vehicles
+        self.router_port = free_tcp_port() if opts.zenoh == "router" else 0
         self._wake = asyncio.Event()
         self._signals = 0
         self._abort = ""
         self._events_pos: dict[Path, int] = {}
         self._gcs_tasks: dict[int, asyncio.Task[bool]] = {}
         self._progress = Progress("off", sys.stderr, "")
-        self.on_tick = on_tick
         self.darkest = np.asarray(scenario.field.darkest_ne_m, dtype=float)
         self.spawn = self.spec.layout.positions(opts.vehicles)
         self.result = RunResult(state=self.state, spawn_ne_m=self.spawn, truth_paths=[], events_paths=[])
@@ -216,6 +232,14 @@ class Orchestrator:
             (self.out / "mock" / "faults.toml").write_text(dump_toml(self.spec.mock.faults))
         for sysid in self.sysids:
             (self.out / "agents" / str(sysid)).mkdir(exist_ok=True)
+        if self.opts.zenoh == "router":
+            endpoint = f"tcp/127.0.0.1:{self.router_port}"
+            (self.out / "zenoh-router.json5").write_text(json.dumps(
+                {"mode": "router", "listen": {"endpoints": [endpoint]},
+                 "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}, indent=2))
+            (self.out / "zenoh-client.json5").write_text(json.dumps(
+                {"mode": "client", "connect": {"endpoints": [endpoint]},
+                 "scouting": {"multicast": {"enabled": False}}}, indent=2))
 
     def mock_argv(self, j: int, ids: range) -> list[str]:
         first = ids[0]
@@ -256,7 +280,7 @@ class Orchestrator:
             "--log-format", "json",
             "--backend", self.opts.backend,
             "--wait-swarm", str(self.opts.vehicles),
-        ]
+        ] + (["--zenoh-config", str(self.out / "zenoh-client.json5")] if self.opts.zenoh == "router" else [])
 
     # -- signals ----------------------------------------------------------------------------
     def _on_signal(self, signum: int) -> None:
@@ -332,8 +356,6 @@ class Orchestrator:
         self._poll_events()
         self.res.sample()
         progress.update(snapshot(self.state, self.darkest))
-        if self.on_tick is not None:
-            self.on_tick(self.state)
 
     async def _sleep_tick(self) -> None:
         try:
@@ -374,6 +396,19 @@ class Orchestrator:
                 self._tick(progress)
                 await asyncio.sleep(0.05)
         t["mocks_ready_s"] = time.monotonic() - start
+        if self.opts.zenoh == "router":
+            ready_line: asyncio.Future[str] = asyncio.get_running_loop().create_future()
+            router = await self.sup.spawn(
+                "zenoh-router", [self.opts.python, "-c", ROUTER_BOOT, str(self.out / "zenoh-router.json5")],
+                log_path=self.out / "zenoh-router.log", stderr_path=self.out / "zenoh-router.stderr.log",
+                on_line=lambda line: ready_line.done() or ready_line.set_result(line))
+            self.router = router
+            self.res.add(router, "router")
+            try:
+                await asyncio.wait_for(asyncio.shield(ready_line), self.spec.timeouts.ready_s)
+            except asyncio.TimeoutError:
+                self._fail(f"zenoh router not ready after {self.spec.timeouts.ready_s:g} s")
+                return
 
         # 2. agents
         self.state.phase = "starting agents"
@@ -471,7 +506,7 @@ class Orchestrator:
 
     def _check_children(self) -> None:
         """Abort on a mock that exited, or an agent that died or gave up unexpectedly."""
-        for child in self.mocks:
+        for child in self.mocks + ([self.router] if self.router else []):
             if child.returncode is not None and not child.stopping:
                 self._fail(f"{child.name} exited with status {child.returncode} mid-flight")
                 return
@@ -545,7 +580,8 @@ class Orchestrator:
             await asyncio.gather(*self._gcs_tasks.values(), return_exceptions=True)
         self.res.sample()
         self.state.phase = "stopping mocks"
-        await self.sup.stop_all(lambda c: c in self.mocks and c.returncode is None, grace_s=self.spec.timeouts.grace_s)
+        await self.sup.stop_all(lambda c: (c in self.mocks or c is self.router) and c.returncode is None,
+                                grace_s=self.spec.timeouts.grace_s)
         for c in self.sup.children:  # anything else still there
             if c.returncode is None:
                 await self.sup.stop(c, 1.0)

@@ -25,7 +25,6 @@ def snapshot(state: FieldState, darkest_ne_m: np.ndarray) -> dict[str, Any]:
         "steps": state.steps,
         "vehicles": len(state.sysids),
         "airborne": len(state.armed_sysids()) if state.mock_events else state.phase_count(AIR_PHASES),
-        "in_air_phase": state.phase_count(AIR_PHASES),
         "median_distance_m": median,
         "neighbours_mean": float(np.mean(neighbours)) if neighbours else None,
         "neighbours_min": int(min(neighbours)) if neighbours else None,

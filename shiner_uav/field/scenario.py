@@ -206,18 +206,6 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     return scenario
 
 
-def with_overrides(scenario: Scenario, **changes: Any) -> Scenario:
-    """A copy of the scenario with top-level settings replaced (None values are ignored)."""
-    changes = {k: v for k, v in changes.items() if v is not None}
-    if not changes:
-        return scenario
-    try:
-        spec = msgspec.structs.replace(scenario.spec, **changes)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(str(exc)) from None
-    return msgspec.structs.replace(scenario, spec=spec)
-
-
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     out = copy.deepcopy(base)
     for key, value in over.items():

@@ -180,3 +180,14 @@ def test_children_can_be_started_nicer_than_the_orchestrator() -> None:
         return int(lines[0])
 
     assert asyncio.run(main()) == os.nice(0) + 7
+
+
+def test_router_mode_starts_a_zenoh_router_and_stops_it(tiny_scenario: Path, tmp_path: Path) -> None:
+    import dataclasses
+
+    opts = dataclasses.replace(stand_in_options(tmp_path / "out", 18070), zenoh="router")
+    summary = run_field(load_scenario(tiny_scenario), opts)
+    assert summary["exit_code"] == 0, summary["exit_reason"]
+    assert (tmp_path / "out" / "zenoh-router.log").read_text().startswith("zenoh router: ready")
+    assert '"client"' in (tmp_path / "out" / "zenoh-client.json5").read_text()
+    assert summary["mock_processes"] == 1
