@@ -191,18 +191,24 @@ def run_bench(duration_s: float = 30.0, dt_s: float = 0.5, port: int = 17900, ne
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m shiner_uav.agent.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--duration", type=float, default=30.0, help="seconds of swarming (default 30)")
-    parser.add_argument("--dt", type=float, default=0.5, help="rule step period in s (default 0.5)")
+    parser.add_argument("--duration", type=float, default=60.0, help="seconds of swarming (default 60)")
+    parser.add_argument("--dt", type=float, default=0.2,
+                        help="rule step period in s (default 0.2: many steps for the percentiles; keep it a "
+                             "multiple of the 0.1 s resend period)")
     parser.add_argument("--port", type=int, default=17900, help="UDP port of the mock vehicle")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = parser.parse_args(argv)
+    load0 = os.getloadavg()[0]
     figures = run_bench(args.duration, args.dt, args.port)
+    figures["load_start"], figures["load_end"] = load0, os.getloadavg()[0]
     if args.json:
         print(json.dumps(figures))
         return 0
     print(f"one agent, 10 Hz telemetry, 10 neighbours at 5 Hz, dt {args.dt:g} s, "
           f"{figures['swarming_s']:.0f} s swarming, {figures['steps']:.0f} steps, "
-          f"{figures['neighbours_per_step']:.1f} neighbours used per step")
+          f"{figures['neighbours_per_step']:.1f} neighbours used per step; machine load average "
+          f"{figures['load_start']:.1f} -> {figures['load_end']:.1f} on {os.cpu_count()} cores "
+          f"(other processes' load shows up as step and jitter outliers)")
     rows = [
         ("CPU share of one core", f"{figures['cpu_pct']:.2f} %", f"< {TARGETS['cpu_pct']:g} %",
          figures["cpu_pct"] < TARGETS["cpu_pct"]),
