@@ -291,10 +291,9 @@ def test_pilot_mode_change_mid_flight_stops_the_agent_sending(procs, tmp_path, b
     assert mode_change
     t_mode = mode_change[0]["unix_s"]
     assert t_mode >= t_switch - 0.5
-    if backend == "pymavlink":  # the tlog holds what the agent sent (MAVSDK writes none)
-        sends = _sends(tmp_path / "rec" / "sysid-1.tlog")
-        # the mode is only known from the 1 Hz HEARTBEAT: the agent stops within a heartbeat + one tick
-        assert sends and not [s for s in sends if s > t_mode + 2.0]
+    sends = _sends(tmp_path / "rec" / "sysid-1.tlog")  # both backends log what the agent sent
+    # the mode is only known from the 1 Hz HEARTBEAT: the agent stops within a heartbeat + one tick
+    assert sends and not [s for s in sends if s > t_mode + 2.0]
     events = _events(tmp_path / "events.jsonl")
     assert not [e for e in events if e["event"] == "mode_change" and e["unix_s"] > t_mode
                 and e["mode"] != name]  # never fought: nobody switched it back
