@@ -17,7 +17,6 @@ faster, go to scipy's k-d tree instead.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 _CELLS_PER_RADIUS = 2  # cell side r/2: 12.5 candidates per agent at ~6 pairs (side r: 18)
 _MAX_CELLS_PER_AGENT = 16  # sparser than this: the k-d tree
@@ -38,6 +37,10 @@ def neighbour_pairs(positions_m: np.ndarray, radius_m: float) -> tuple[np.ndarra
         return empty, empty
     found = None if n < _KDTREE_BELOW else _grid_half_pairs(positions_m, radius_m)
     if found is None:
+        # Imported here: scipy costs every agent process ~30 MB, and the live
+        # agent only ever needs within_radius.
+        from scipy.spatial import cKDTree
+
         return _both_directions(cKDTree(positions_m).query_pairs(radius_m, output_type="ndarray"))
     # Write each output once: the pairs (i, j), then the same pairs reversed.
     order, parts_i, parts_j = found
