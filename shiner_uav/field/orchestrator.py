@@ -523,7 +523,7 @@ class Orchestrator:
             if code == 0 and finished:
                 continue
             why = track.exit_reason or "no reason given"
-            if faults.expected_kinds(sysid) is not None:
+            if faults.exempt(sysid):
                 msg = f"agent {sysid} exited with status {code} ({why}): expected fault"
                 self.state.notes.append(msg)
                 self._gcs_land(sysid)

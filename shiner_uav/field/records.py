@@ -168,7 +168,8 @@ class FieldState:
 
     def current_step(self) -> int:
         """The lowest step a running agent has reported (0 before the first; the last one after all ended)."""
-        live = [t.last_step.k for t in self.tracks.values() if t.last_step is not None and t.exit_code is None]
+        live = [t.last_step.k for t in self.tracks.values()
+                if t.last_step is not None and t.exit_code is None and t.process_code is None]
         if live:
             return min(live)
         done = [t.last_step.k + 1 for t in self.tracks.values() if t.last_step is not None]

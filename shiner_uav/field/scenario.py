@@ -108,24 +108,29 @@ class FaultPlan(_Struct, kw_only=True):
 
     kill_sysid / kill_at_step: SIGKILL that vehicle's agent once it reports that step; the
     orchestrator then lands the vehicle over a GCS link, as an operator would.
+    expected: vehicles hit by a fault (their failsafes, guided timeouts, early exit are expected).
+    expected_everywhere: failsafe kinds expected of any vehicle (a fault applied to every link,
+    such as packet loss, can make any agent lose its autopilot's heartbeat for a moment).
     """
 
     kill_sysid: int = 0
     kill_at_step: int = 0
     expected: list[ExpectedFault] = []
+    expected_everywhere: list[str] = []
 
     def __post_init__(self) -> None:
         if self.kill_sysid < 0 or self.kill_at_step < 0:
             raise ValueError("`kill_sysid` and `kill_at_step` must be >= 0")
 
-    def expected_kinds(self, sysid: int) -> list[str] | None:
-        """The failsafe kinds expected of `sysid` ([] means any), or None if none are."""
-        for e in self.expected:
-            if e.sysid == sysid:
-                return list(e.kinds)
-        if self.kill_sysid and sysid == self.kill_sysid:
-            return []
-        return None
+    def exempt(self, sysid: int) -> bool:
+        """Whether `sysid` is hit by a fault: its agent may exit early or fail."""
+        return sysid == self.kill_sysid or any(e.sysid == sysid for e in self.expected)
+
+    def failsafe_expected(self, sysid: int, kind: str) -> bool:
+        """Whether a failsafe of `kind` on `sysid` is an expected consequence of the faults."""
+        if kind in self.expected_everywhere or (self.kill_sysid and sysid == self.kill_sysid):
+            return True
+        return any(e.sysid == sysid and (not e.kinds or kind in e.kinds) for e in self.expected)
 
     def guided_timeouts_expected(self, sysid: int) -> bool:
         """Whether the autopilot's setpoint timeout firing on `sysid` is an expected consequence."""

@@ -41,8 +41,7 @@ def unexpected(scenario: Scenario, state: FieldState) -> tuple[list[dict[str, An
     for f in state.failsafes():
         if f["source"] == "agent" and f["kind"] in INFORMATIONAL_FAILSAFES:
             continue
-        kinds = plan.expected_kinds(int(f["sysid"]))
-        if kinds is None or (kinds and f["kind"] not in kinds):
+        if not plan.failsafe_expected(int(f["sysid"]), f["kind"]):
             bad_failsafes.append(f)
     bad_timeouts = [e for e in state.guided_timeouts() if not plan.guided_timeouts_expected(int(e.get("sysid", 0)))]
     return bad_failsafes, bad_timeouts
@@ -129,7 +128,7 @@ def verdict(scenario: Scenario, opts: FieldOptions, result: RunResult, summary: 
         return 1, f"{len(bad_timeouts)} unexpected guided timeout(s): sysid {_ids(sorted({int(e['sysid']) for e in bad_timeouts}))}"
     for sysid, a in summary["agents"].items():
         i = int(sysid)
-        if plan.expected_kinds(i) is not None:
+        if plan.exempt(i):
             continue
         if a["exit_code"] != 0:
             return 1, f"agent {sysid} exited with status {a['exit_code']} ({a['reason'] or 'no reason given'})"

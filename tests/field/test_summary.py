@@ -149,8 +149,11 @@ def test_unexpected_guided_timeout_fails_the_run(tmp_path: Path) -> None:
 
 def test_faults_scenario_expects_only_its_own_victims() -> None:
     sc = load_scenario("faults")
-    assert sc.spec.faults.expected_kinds(3) == [] and sc.spec.faults.guided_timeouts_expected(5)
-    assert sc.spec.faults.expected_kinds(1) is None and not sc.spec.faults.guided_timeouts_expected(1)
+    plan = sc.spec.faults
+    assert plan.exempt(3) and plan.exempt(5) and not plan.exempt(1)
+    assert plan.failsafe_expected(3, "position_stale") and plan.guided_timeouts_expected(5)
+    assert plan.failsafe_expected(1, "heartbeat_lost")  # packet loss on every link
+    assert not plan.failsafe_expected(1, "pilot_mode_change") and not plan.guided_timeouts_expected(1)
 
 
 def test_sim_envelope_brackets_the_simulator_itself() -> None:
@@ -169,3 +172,13 @@ def test_sim_envelope_brackets_the_simulator_itself() -> None:
     conv_far = Convergence(positions_m=np.zeros((13, 6, 2)), median_distance_m=env.median_distance_m[3] + 1e3,
                            fraction_within={"15": env.fraction_within["15"][3]}, source="truth")
     assert not envelope_check(conv_far, env, 15.0)["inside"]
+
+
+def test_current_step_ignores_agents_that_are_gone() -> None:
+    state = FieldState(sysids=[1, 2], steps=10)
+    for i, k in ((1, 7), (2, 3)):
+        state.agent_line(i, json.dumps({"t": 1.0, "sysid": i, "event": "step", "k": k, "steps": 10,
+                                        "north_m": 0.0, "east_m": 0.0}))
+    assert state.current_step() == 3
+    state.tracks[2].process_code = -9  # killed: it will never step again
+    assert state.current_step() == 7
