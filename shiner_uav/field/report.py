@@ -173,7 +173,8 @@ def report_md(path: Path, scenario: Scenario, summary: dict[str, Any], images: l
         "",
         f"- Scale: {spec.scale or 'metres'}",
         f"- {s['vehicles']} vehicles ({s['autopilot']}, {s['backend']}), {s['steps']} steps of {s['dt_s']:g} s "
-        f"({s['real_time_s']:g} s of swarming), seed {s['seed']}, {s['mock_processes']} mock process(es)",
+        f"({s['real_time_s']:g} s of swarming), seed {s['seed']}, {s['mock_processes']} mock process(es), "
+        f"Zenoh {s['zenoh']}",
         f"- Rule: C1 = {spec.rule.c1:g}, C2 = {spec.rule.c2_m:g} m, r = {spec.rule.radius_m:g} m, "
         f"w = {spec.rule.weight:g}, s = {spec.rule.spacing_m:g} m",
         f"- **Result: exit {s['exit_code']}: {s['exit_reason']}**",
@@ -214,7 +215,8 @@ def report_md(path: Path, scenario: Scenario, summary: dict[str, Any], images: l
             f"{'yes' if env['fraction_inside'] else 'NO'} |",
             "",
             f"Simulator with the field run's own seed: median distance {_fmt(env['twin_median_distance_end_m'], 1)} m "
-            f"at the end. **Check: {'PASS' if env['inside'] else 'FAIL'}** (field inside the simulator's spread).",
+            f"at the end. **Check: {'PASS' if env['inside'] else 'FAIL'}** (field inside the simulator's min-max spread: "
+            f"{'yes' if env['inside'] else 'no'}).",
         ]
     if s["failsafes"]:
         lines += ["", "## Failsafes", ""]

@@ -71,6 +71,7 @@ def build_summary(scenario: Scenario, opts: FieldOptions, result: RunResult, tru
         "autopilot": opts.autopilot,
         "backend": opts.backend,
         "mock_processes": len(result.mock_codes),
+        "zenoh": opts.zenoh,
         "landed": len(landed),
         "not_landed": [i for i in state.sysids if i not in landed],
         "failsafes": state.failsafes(),
