@@ -7,7 +7,10 @@ and peak resident memory in total and per vehicle (psutil over every child
 process), the CPU cores the swarm kept busy while stepping, step-deadline
 misses, the autopilots' guided timeouts, and the age of the neighbour states
 the rule used (p50/p99). Target: 100 vehicles on 2 cores with zero guided
-timeouts and under 1% deadline misses.
+timeouts and under 1% deadline misses. `--zenoh router` runs one local Zenoh
+router with the agents as clients instead of the agents' own peer mesh (on
+one 2-core machine the mesh's N^2/2 sessions, not the rule, are what 100
+agents cannot afford).
 """
 
 from __future__ import annotations
