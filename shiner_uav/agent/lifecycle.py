@@ -93,6 +93,14 @@ class Tick:
     ready_count: int = 1  # vehicles (self included) ready or swarming, fresh on the bus
 
 
+_CLIMB_SIGN_M = 0.5  # above home: off the ground, so a take-off was accepted
+
+
+def _climbing(v: VehicleState) -> bool:
+    """The vehicle is airborne and above the ground after a take-off command."""
+    return bool(v.armed and v.in_air and math.isfinite(v.relative_alt_m) and v.relative_alt_m > _CLIMB_SIGN_M)
+
+
 _AIR_PHASES = {"takeoff", "ready", "swarming", "hold"}
 _FLIGHT_STATE = {
     Phase.CONNECTING: FlightState.GROUND, Phase.WAITING_HEALTHY: FlightState.GROUND,
@@ -399,8 +407,15 @@ class Lifecycle:
             out.append(Log({"event": "failsafe", "kind": "takeoff_timeout", "action": "land"}))
             self._begin_end("land", EXIT_FAILSAFE, "take-off did not reach the layer in time", t.now_s, out)
             return
-        if self.flavour != PX4 and self._pending is None and not self._takeoff_sent and t.now_s >= self._next_try_s:
-            self._command("takeoff", t.now_s, out, self.target_alt_m)
+        if self.flavour != PX4 and self._pending is None and not self._takeoff_sent:
+            if _climbing(v):
+                # A take-off whose ACK was lost is answered FAILED on the retry,
+                # because the vehicle is already climbing: it was accepted.
+                self._takeoff_sent = True
+                self._retries = 0
+                out.append(Log({"event": "info", "message": "take-off under way: a refused retry is ignored"}))
+            elif t.now_s >= self._next_try_s:
+                self._command("takeoff", t.now_s, out, self.target_alt_m)
 
     def _tick_ready(self, t: Tick, out: list[Action]) -> None:
         self.setpoint = "layer"

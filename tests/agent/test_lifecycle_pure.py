@@ -151,3 +151,44 @@ def test_battery_low_trips_once():
         battery_remaining_pct=10.0)))
     assert [c.arg for c in _commands(actions)] == ["RTL"]
     assert lc.phase is Phase.ENDING
+
+
+def test_takeoff_refused_on_a_retry_while_climbing_counts_as_accepted():
+    # The first NAV_TAKEOFF's ACK was lost; the retry is refused because the
+    # vehicle is already climbing. The agent carries on to its layer.
+    lc = Lifecycle(base_config(timeouts={"retry_s": 1.0}), 1, steps=3)
+    (connect,) = _commands(lc.start(0.0))
+    lc.command_done(connect.id, None, 0.0)
+    (take,) = _commands(_tick(lc, 0.1))
+    (arm,) = _commands(lc.command_done(take.id, None, 0.2))
+    (takeoff,) = _commands(lc.command_done(arm.id, None, 0.3))
+    lc.command_done(takeoff.id, "command NAV_TAKEOFF (22) rejected: FAILED (4)", 1.0)
+    climbing = dict(mode="GUIDED", armed=True, in_air=True, relative_alt_m=3.0)
+    actions = []
+    for k in range(30):
+        actions += _tick(lc, 1.1 + 0.1 * k, **climbing)
+    assert not [c for c in _commands(actions) if c.name in ("takeoff", "set_mode")]
+    assert lc.phase is Phase.TAKEOFF
+    _tick(lc, 5.0, **{**climbing, "relative_alt_m": lc.target_alt_m})
+    assert lc.phase is Phase.READY
+
+
+def test_takeoff_refused_on_the_ground_is_retried_then_lands():
+    lc = Lifecycle(base_config(timeouts={"retry_s": 1.0}), 1, steps=3)
+    (connect,) = _commands(lc.start(0.0))
+    lc.command_done(connect.id, None, 0.0)
+    (take,) = _commands(_tick(lc, 0.1))
+    (arm,) = _commands(lc.command_done(take.id, None, 0.2))
+    (cmd,) = _commands(lc.command_done(arm.id, None, 0.3))
+    grounded = dict(mode="GUIDED", armed=True, in_air=False, relative_alt_m=0.0)
+    tries, actions, t = 1, [], 0.3
+    while tries < 5 and t < 20:
+        actions = lc.command_done(cmd.id, "command NAV_TAKEOFF (22) rejected: FAILED (4)", t)
+        if lc.phase is not Phase.TAKEOFF:
+            break
+        t += 1.1
+        retry = [c for c in _commands(_tick(lc, t, **grounded)) if c.name == "takeoff"]
+        assert retry, "a refused take-off on the ground is retried"
+        cmd, tries = retry[0], tries + 1
+    assert tries == 3
+    assert Log({"event": "failsafe", "kind": "takeoff_failed", "action": "land"}) in actions
