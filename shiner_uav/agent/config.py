@@ -30,22 +30,8 @@ class _Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
     pass
 
 
-class ReferenceConfig(_Config):
-    """The swarm reference point: origin of the shared (north, east, down) frame."""
-
-    lat_deg: float
-    lon_deg: float
-    alt_m: float = 0.0
-
-    def __post_init__(self) -> None:
-        require_finite(self, "lat_deg", "lon_deg", "alt_m")
-        if not -90.0 <= self.lat_deg <= 90.0:
-            raise ValueError(f"`lat_deg` must be within [-90, 90], got {self.lat_deg}")
-        if not -180.0 <= self.lon_deg <= 180.0:
-            raise ValueError(f"`lon_deg` must be within [-180, 180], got {self.lon_deg}")
-
-    def geopoint(self) -> GeoPoint:
-        return GeoPoint(lat_deg=self.lat_deg, lon_deg=self.lon_deg, alt_m=self.alt_m)
+ReferenceConfig = GeoPoint
+"""The swarm reference point (lat_deg, lon_deg, alt_m): origin of the shared (north, east, down) frame."""
 
 
 class RuleConfig(_Config):

@@ -68,7 +68,7 @@ class AgentRunner:
         self.local_sensor = local_sensor
         self.params = cfg.rule.params()
         self.dt_s = cfg.rule.dt_s
-        self.ref = cfg.reference.geopoint()
+        self.ref = cfg.reference
         self.brightness_of = BrightnessMap(cfg.sensor)
         self.fence = Fence(cfg.fence)
         self.rng = agent_rng(seed, sysid)

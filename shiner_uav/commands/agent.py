@@ -11,7 +11,6 @@ import math
 import signal
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 from shiner_uav.config import ConfigError, UsageError, config_dir

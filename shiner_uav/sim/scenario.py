@@ -8,7 +8,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from shiner_uav.config import ConfigError, decode, load_toml, require_finite, require_positive
+from shiner_uav.config import decode, load_toml
 from shiner_uav.core.fields import Field, field_from_config
 from shiner_uav.core.params import RuleParams
 
@@ -58,7 +58,7 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True):
 
     name: str
     spec: ScenarioFile
-    field: Any
+    field: Field
 
     @property
     def rule(self) -> RuleParams:

@@ -41,7 +41,7 @@ class Harness:
             seed: int = 1, swarm: str = "test", cfg: AgentConfig | None = None, recorder=None,
             no_arm: bool | None = None, wait_swarm: int = 1, **link_kw: Any) -> AgentRunner:
         cfg = cfg or self.cfg
-        link = FakeLink(self.clock, cfg.reference.geopoint(), start_ned=start_ned, **link_kw)
+        link = FakeLink(self.clock, cfg.reference, start_ned=start_ned, **link_kw)
         bus = MemoryBus(self.network, swarm, sysid)
         events: list[dict] = []
         if no_arm is None:

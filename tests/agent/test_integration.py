@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from shiner_uav.config import config_dir
+from shiner_uav.field.orchestrator import free_port_block
 
 ORIGIN = "47.397742,8.545594,488.0"
 MOCK = shutil.which("mock-vehicle") or str(Path(sys.executable).with_name("mock-vehicle"))
@@ -144,26 +145,12 @@ class Agent:
 
 
 def free_ports(n: int, lo: int, hi: int) -> int:
-    """n consecutive UDP ports in [lo, hi) that nobody holds right now, from a random start, so that
-    two runs of this suite at once (a developer and CI) rarely pick the same block."""
-    import random
-
-    bases = list(range(lo, hi - n, n))
-    random.shuffle(bases)
-    for base in bases:
-        socks = []
-        try:
-            for port in range(base, base + n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", port))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    pytest.skip(f"no {n} free UDP ports in {lo}-{hi}")
+    """n consecutive free UDP ports in [lo, hi) from a random start, so that two runs of this
+    suite at once (a developer and CI) rarely pick the same block."""
+    try:
+        return free_port_block(n, lo, hi)
+    except RuntimeError:
+        pytest.skip(f"no {n} free UDP ports in {lo}-{hi}")
 
 
 @pytest.fixture
