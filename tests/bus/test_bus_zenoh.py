@@ -21,7 +21,7 @@ from shiner_uav.bus.wire import WIRE_VERSION, FlightState, StateMessage, encode_
 from shiner_uav.bus.zenoh_bus import ZenohBus, resolve_zenoh_config
 from shiner_uav.config import config_dir
 
-zenoh = pytest.importorskip("zenoh")
+import zenoh  # noqa: E402  (a dependency: missing means a broken install, not a skip)
 
 ZENOH_DIR = config_dir() / "zenoh"
 TIMEOUT_S = 8.0

@@ -15,7 +15,6 @@ from shiner_uav.link.mavsdk_link import MavsdkLink
 
 from .fake_autopilot import FakeAutopilot, FakeConfig
 
-pytest.importorskip("mavsdk")
 
 
 def run(coro, timeout_s: float = 30.0):

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pytest
 
-mavsdk = pytest.importorskip("mavsdk")
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
