@@ -31,6 +31,7 @@ from typing import Any, Awaitable, Callable, TypeVar
 
 from shiner_uav.clock import Clock
 from shiner_uav.link import modes
+from shiner_uav.link.waiters import Waiters
 from shiner_uav.link.base import CommandRejected, LinkError, SensorSpec, VehicleState
 from shiner_uav.link.connstr import Endpoint, mavsdk_url, parse_connection
 
@@ -99,7 +100,7 @@ class MavsdkLink:
         self._system: Any = None
         self._plugins: dict[str, Any] = {}
         self._handles: list[tuple[Any, Any]] = []  # (plugin, unsubscribe handle)
-        self._waiters: list[tuple[Callable[[str], bool], asyncio.Future]] = []
+        self._waiters = Waiters(clock)  # events: "heartbeat", "position", "sensor"
         self._heading_deg = 0.0
         self._offboard_yaw_deg = 0.0
         self._setpoint = (0.0, 0.0, 0.0)
@@ -124,24 +125,6 @@ class MavsdkLink:
     @property
     def flavour(self) -> str | None:
         return self._fields["autopilot"]
-
-    def _notify(self, event: str) -> None:
-        for predicate, fut in list(self._waiters):
-            if not fut.done() and predicate(event):
-                fut.set_result(event)
-
-    async def _await_event(self, predicate: Callable[[str], bool], timeout_s: float) -> bool:
-        fut: asyncio.Future = asyncio.get_running_loop().create_future()
-        entry = (predicate, fut)
-        self._waiters.append(entry)
-        sleeper = asyncio.ensure_future(self.clock.sleep(timeout_s))
-        try:
-            await asyncio.wait({fut, sleeper}, return_when=asyncio.FIRST_COMPLETED)
-            return fut.done() and not fut.cancelled()
-        finally:
-            sleeper.cancel()
-            if entry in self._waiters:
-                self._waiters.remove(entry)
 
     async def _timed(self, awaitable: Awaitable[T], timeout_s: float, what: str) -> T:
         """Await on the link clock; LinkError naming what timed out."""
@@ -267,10 +250,7 @@ class MavsdkLink:
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None
-        for _, fut in self._waiters:
-            if not fut.done():
-                fut.cancel()
-        self._waiters.clear()
+        self._waiters.cancel_all()
 
     async def __aenter__(self) -> "MavsdkLink":
         await self.open()
@@ -336,7 +316,7 @@ class MavsdkLink:
         if math.isfinite(p.absolute_altitude_m) and math.isfinite(p.relative_altitude_m):
             self.home_amsl_m = p.absolute_altitude_m - p.relative_altitude_m
         self.last_seen["GLOBAL_POSITION_INT"] = now
-        self._notify("position")
+        self._waiters.offer("position")
 
     def _on_velocity(self, v: Any) -> None:
         self._fields.update(vn_mps=v.north_m_s, ve_mps=v.east_m_s, vd_mps=v.down_m_s)
@@ -381,7 +361,7 @@ class MavsdkLink:
             f["autopilot"] = flavour
             f["mode"] = modes.mode_name(flavour, int(fields.get("custom_mode", 0)))
             f["armed"] = bool(int(fields.get("base_mode", 0)) & 128)
-            self._notify("heartbeat")
+            self._waiters.offer("heartbeat")
         elif self.sensor.kind == "named_value" and name == "NAMED_VALUE_FLOAT":
             fields = self._json(m.fields_json)
             if str(fields.get("name", "")).rstrip("\x00") == self.sensor.name:
@@ -400,7 +380,7 @@ class MavsdkLink:
     def _sensor(self, value: Any, now: float) -> None:
         if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
             self._fields.update(sensor_value=float(value), sensor_time_s=now)
-            self._notify("sensor")
+            self._waiters.offer("sensor")
         else:  # NaN/inf or a non-numeric field: not a reading (the sensor goes stale instead)
             self.counters["bad_values"] += 1
 
@@ -444,7 +424,7 @@ class MavsdkLink:
     async def _confirm(self, predicate: Callable[[], bool], what: str) -> None:
         if predicate():
             return
-        if not await self._await_event(lambda e: e == "heartbeat" and predicate(), self.mode_confirm_timeout_s):
+        if await self._waiters.first(lambda e: e == "heartbeat" and predicate(), self.mode_confirm_timeout_s) is None:
             raise LinkError(f"{what} accepted but the HEARTBEAT still shows {self._fields['mode']}"
                             f"{' armed' if self._fields['armed'] else ' disarmed'} after "
                             f"{self.mode_confirm_timeout_s:g} s")
@@ -459,7 +439,7 @@ class MavsdkLink:
         if last is not None and self.clock.now() - last <= 1.5 * HEARTBEAT_PERIOD_S:
             return
         remaining = max(0.0, timeout_s - (self.clock.now() - start))
-        if not await self._await_event(lambda e: e == "heartbeat", remaining):
+        if await self._waiters.first(lambda e: e == "heartbeat", remaining) is None:
             raise LinkError(f"no HEARTBEAT from system {self.sysid} component 1 on {self.endpoint} "
                             f"within {timeout_s:g} s (mavsdk)")
 

@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 from shiner_uav.clock import Clock  # noqa: E402
 from shiner_uav.link import modes  # noqa: E402
+from shiner_uav.link.waiters import Waiters
 from shiner_uav.link.base import CommandRejected, LinkError, SensorSpec, VehicleState  # noqa: E402
 from shiner_uav.link.connstr import Endpoint, parse_connection  # noqa: E402
 from shiner_uav.link.transport import Transport, make_transport  # noqa: E402
@@ -133,7 +134,7 @@ class PymavlinkLink:
         self._reset_state()
         self._transport: Transport | None = None
         self._tlog = None
-        self._waiters: list[tuple[Callable[[Any], bool], asyncio.Future]] = []
+        self._waiters = Waiters(clock)  # messages from the vehicle
         self._command_lock: asyncio.Lock | None = None
         self._tasks: list[asyncio.Task] = []
         self._t0 = clock.now()
@@ -186,10 +187,7 @@ class PymavlinkLink:
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None
-        for _, fut in self._waiters:
-            if not fut.done():
-                fut.cancel()
-        self._waiters.clear()
+        self._waiters.cancel_all()
 
     async def __aenter__(self) -> "PymavlinkLink":
         await self.open()
@@ -330,9 +328,7 @@ class PymavlinkLink:
         if mtype == "COMMAND_ACK" and not self._ack_for_us(msg):
             self.counters["ack_not_for_us"] += 1
         elif self._waiters:
-            for predicate, fut in list(self._waiters):
-                if not fut.done() and predicate(msg):
-                    fut.set_result(msg)
+            self._waiters.offer(msg)
         return src_comp == AUTOPILOT_COMPONENT
 
     def _sensor(self, value: Any, now: float) -> None:
@@ -346,20 +342,6 @@ class PymavlinkLink:
         # old firmware leaves the target fields 0 (MAVLink 1 ACKs have none)
         return msg.target_system in (0, self.sysid) and msg.target_component in (0, OWN_COMPONENT)
 
-    async def _await_message(self, predicate: Callable[[Any], bool], timeout_s: float) -> Any | None:
-        """The first message (from the vehicle) satisfying predicate within timeout_s, else None."""
-        fut: asyncio.Future = asyncio.get_running_loop().create_future()
-        entry = (predicate, fut)
-        self._waiters.append(entry)
-        sleeper = asyncio.ensure_future(self.clock.sleep(timeout_s))
-        try:
-            await asyncio.wait({fut, sleeper}, return_when=asyncio.FIRST_COMPLETED)
-            return fut.result() if fut.done() and not fut.cancelled() else None
-        finally:
-            sleeper.cancel()
-            if entry in self._waiters:
-                self._waiters.remove(entry)
-
     # ---------------------------------------------------------------- commands
     async def command_long(self, command: int, params: tuple[float, ...] = ()) -> int:
         """Send COMMAND_LONG to (sysid, 1) with retries; the MAV_RESULT of the ACK, or -1 if none came."""
@@ -372,7 +354,7 @@ class PymavlinkLink:
                 def is_ack(m: Any) -> bool:
                     return m.get_type() == "COMMAND_ACK" and m.command == command
 
-                waiting = asyncio.ensure_future(self._await_message(is_ack, self.command_timeout_s))
+                waiting = asyncio.ensure_future(self._waiters.first(is_ack, self.command_timeout_s))
                 await asyncio.sleep(0)  # the waiter is registered before the command goes out
                 self._send(mavlink2.MAVLink_command_long_message(
                     self.sysid, AUTOPILOT_COMPONENT, command, min(attempt, 255), *p))
@@ -381,7 +363,7 @@ class PymavlinkLink:
                 extra = 0
                 while ack is not None and ack.result == MAV_RESULT_IN_PROGRESS and extra < 20:
                     extra += 1
-                    ack = await self._await_message(is_ack, max(self.command_timeout_s, 1.0))
+                    ack = await self._waiters.first(is_ack, max(self.command_timeout_s, 1.0))
                 if ack is not None:
                     return int(ack.result)
             return NO_ACK
@@ -398,7 +380,7 @@ class PymavlinkLink:
         last = self._fields["heartbeat_time_s"]
         if last is not None and self.clock.now() - last <= 1.5 * HEARTBEAT_PERIOD_S:
             return
-        msg = await self._await_message(lambda m: m.get_type() == "HEARTBEAT", timeout_s)
+        msg = await self._waiters.first(lambda m: m.get_type() == "HEARTBEAT", timeout_s)
         if msg is None:
             raise LinkError(f"no HEARTBEAT from system {self.sysid} component 1 on {self.endpoint} "
                             f"within {timeout_s:g} s")
@@ -469,7 +451,7 @@ class PymavlinkLink:
         result = await self.command_long(mavlink2.MAV_CMD_DO_SET_MODE, params)
         if result not in (MAV_RESULT_ACCEPTED, NO_ACK):
             raise CommandRejected(mavlink2.MAV_CMD_DO_SET_MODE, result, f"mode {modes.normalise_mode(mode)}")
-        msg = await self._await_message(
+        msg = await self._waiters.first(
             lambda m: m.get_type() == "HEARTBEAT" and modes.modes_match(flavour, mode, self._fields["mode"]),
             self.mode_confirm_timeout_s)
         if msg is None:
@@ -489,7 +471,7 @@ class PymavlinkLink:
         await self.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,))
         if self._fields["armed"] == arm:
             return
-        msg = await self._await_message(
+        msg = await self._waiters.first(
             lambda m: m.get_type() == "HEARTBEAT" and self._fields["armed"] == arm, self.mode_confirm_timeout_s)
         if msg is None:
             raise LinkError(f"{'arm' if arm else 'disarm'} accepted but the HEARTBEAT does not show it after "
