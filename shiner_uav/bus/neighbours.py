@@ -29,22 +29,27 @@ echo is never delivered by the buses, so a non-zero count means another drone us
 
 @dataclass(frozen=True)
 class Neighbour:
-    """One fresh neighbour as used by a step (swarm-frame NED metres, m/s, seconds)."""
+    """One fresh neighbour as used by a step: its last accepted message, when, and how old.
 
-    sysid: int
-    north_m: float
-    east_m: float
-    down_m: float
-    vn_mps: float
-    ve_mps: float
-    vd_mps: float
-    sensor: float | None
-    flight_state: FlightState
-    seq: int
-    sent_time_s: float  # unix time at the sender
+    Position and velocity (swarm-frame NED metres, m/s) and the rest read through from
+    the message; `sent_time_s` is unix time at the sender.
+    """
+
+    message: StateMessage
     received_s: float  # local monotonic time the payload was accepted
     age_s: float  # query time minus received_s
-    message: StateMessage
+
+    sysid = property(lambda self: self.message.sysid)
+    north_m = property(lambda self: self.message.north_m)
+    east_m = property(lambda self: self.message.east_m)
+    down_m = property(lambda self: self.message.down_m)
+    vn_mps = property(lambda self: self.message.vn_mps)
+    ve_mps = property(lambda self: self.message.ve_mps)
+    vd_mps = property(lambda self: self.message.vd_mps)
+    sensor = property(lambda self: self.message.sensor)
+    flight_state = property(lambda self: self.message.flight_state)
+    seq = property(lambda self: self.message.seq)
+    sent_time_s = property(lambda self: self.message.sent_time_s)
 
 
 class NeighbourTable:
@@ -101,24 +106,7 @@ class NeighbourTable:
             age_s = now_s - received_s
             if age_s > self.staleness_s:
                 continue
-            out.append(
-                Neighbour(
-                    sysid=sysid,
-                    north_m=msg.north_m,
-                    east_m=msg.east_m,
-                    down_m=msg.down_m,
-                    vn_mps=msg.vn_mps,
-                    ve_mps=msg.ve_mps,
-                    vd_mps=msg.vd_mps,
-                    sensor=msg.sensor,
-                    flight_state=msg.flight_state,
-                    seq=msg.seq,
-                    sent_time_s=msg.sent_time_s,
-                    received_s=received_s,
-                    age_s=max(0.0, age_s),
-                    message=msg,
-                )
-            )
+            out.append(Neighbour(message=msg, received_s=received_s, age_s=max(0.0, age_s)))
         return out
 
     def positions_ne(self, now_s: float) -> np.ndarray:
