@@ -7,7 +7,7 @@ Positions are WGS-84 (degrees, metres AMSL); velocities NED in m/s; every
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 
 class LinkError(Exception):
@@ -112,3 +112,28 @@ class VehicleLink(Protocol):
         """SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED, type_mask velocity only (3527)."""
 
     async def close(self) -> None: ...
+
+
+class LinkResources:
+    """What both backends hold and release alike: transport, tlog, waiters; `async with` support."""
+
+    _transport: Any
+    _tlog: Any
+    _waiters: Any
+
+    async def _release_io(self) -> None:
+        """Close the transport and the tlog, and wake every waiter (the link is closing)."""
+        if self._transport is not None:
+            await self._transport.close()
+            self._transport = None
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
+        self._waiters.cancel_all()
+
+    async def __aenter__(self):
+        await self.open()  # type: ignore[attr-defined]
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()  # type: ignore[attr-defined]

@@ -32,7 +32,7 @@ from typing import Any, Awaitable, Callable, TypeVar
 from shiner_uav.clock import Clock
 from shiner_uav.link import modes
 from shiner_uav.link.waiters import Waiters
-from shiner_uav.link.base import CommandRejected, LinkError, SensorSpec, VehicleState
+from shiner_uav.link.base import CommandRejected, LinkError, LinkResources, SensorSpec, VehicleState
 from shiner_uav.link.connstr import Endpoint, mavsdk_url, parse_connection
 
 log = logging.getLogger(__name__)
@@ -67,7 +67,7 @@ def _mav_result_of(result_name: str) -> int:
             "CONNECTION_ERROR": NO_ACK}.get(result_name, 4)
 
 
-class MavsdkLink:
+class MavsdkLink(LinkResources):
     """VehicleLink over MAVSDK; same constructor shape as PymavlinkLink."""
 
     def __init__(self, conn_str: str, sysid: int, clock: Clock, sensor: SensorSpec | None = None,
@@ -244,20 +244,7 @@ class MavsdkLink:
         if self._mavsdk is not None:
             mav, self._mavsdk = self._mavsdk, None
             mav.destroy()
-        if self._transport is not None:
-            await self._transport.close()
-            self._transport = None
-        if self._tlog is not None:
-            self._tlog.close()
-            self._tlog = None
-        self._waiters.cancel_all()
-
-    async def __aenter__(self) -> "MavsdkLink":
-        await self.open()
-        return self
-
-    async def __aexit__(self, *exc: object) -> None:
-        await self.close()
+        await self._release_io()
 
     # ---------------------------------------------------------------- discovery and subscriptions
     async def _discover(self, timeout_s: float) -> None:

@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 from shiner_uav.clock import Clock  # noqa: E402
 from shiner_uav.link import modes  # noqa: E402
 from shiner_uav.link.waiters import Waiters
-from shiner_uav.link.base import CommandRejected, LinkError, SensorSpec, VehicleState  # noqa: E402
+from shiner_uav.link.base import CommandRejected, LinkError, LinkResources, SensorSpec, VehicleState  # noqa: E402
 from shiner_uav.link.connstr import Endpoint, parse_connection  # noqa: E402
 from shiner_uav.link.transport import Transport, make_transport  # noqa: E402
 
@@ -88,7 +88,7 @@ class _Sink:
         self.write = write
 
 
-class PymavlinkLink:
+class PymavlinkLink(LinkResources):
     """One vehicle (autopilot sysid, component 1) over one MAVLink connection.
 
     We speak as (sysid, 191) with a HEARTBEAT type ONBOARD_CONTROLLER at 1 Hz. Messages from other
@@ -181,20 +181,7 @@ class PymavlinkLink:
             except (asyncio.CancelledError, Exception):
                 pass
         self._tasks.clear()
-        if self._transport is not None:
-            await self._transport.close()
-            self._transport = None
-        if self._tlog is not None:
-            self._tlog.close()
-            self._tlog = None
-        self._waiters.cancel_all()
-
-    async def __aenter__(self) -> "PymavlinkLink":
-        await self.open()
-        return self
-
-    async def __aexit__(self, *exc: object) -> None:
-        await self.close()
+        await self._release_io()
 
     async def _heartbeat_loop(self) -> None:
         while True:
