@@ -1,16 +1,19 @@
-"""The neighbour exchange between drones: wire format, neighbour table, buses.
+"""The exchange between drones and the ground: wire format, keys, signatures, buses.
 
-`wire` and `neighbours` are pure (no zenoh, no asyncio); only `zenoh_bus` imports zenoh,
-and only when a Zenoh bus is opened.
+`keyexpr`, `wire`, `messages`, `envelope`, `clocks` and `neighbours` are pure (no zenoh, no
+asyncio); `security` adds Ed25519 (cryptography); only `zenoh_bus` imports zenoh, and only
+when a Zenoh bus is opened. `endpoints` has the typed API of the agent and the ground station.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import time
+from typing import Any, Callable
 
 from shiner_uav.bus.base import Bus, BusError, Callback
 from shiner_uav.bus.memory import MemoryBus, MemoryNetwork
 from shiner_uav.bus.neighbours import Neighbour, NeighbourTable
+from shiner_uav.bus.security import BusSecurity, warn_insecure
 from shiner_uav.bus.wire import (
     MAX_PAYLOAD_BYTES,
     WIRE_VERSION,
@@ -30,28 +33,47 @@ __all__ = [
     "Bus", "BusError", "Callback", "MemoryBus", "MemoryNetwork", "Neighbour", "NeighbourTable",
     "MAX_PAYLOAD_BYTES", "WIRE_VERSION", "FlightState", "StateMessage", "WireError", "WireLimits",
     "decode_state", "encode_state", "state_key", "state_wildcard", "sysid_from_key",
-    "validate_swarm", "open_bus",
+    "validate_swarm", "open_bus", "BusSecurity",
 ]
 
 
 def open_bus(
     kind: str,
     swarm: str,
-    sysid: int,
+    sysid: int | None,
     *,
     config_path: Any = None,
     loop: Any = None,
     network: MemoryNetwork | None = None,
+    security: BusSecurity | None = None,
+    rx_loss: float = 0.0,
+    seed: int = 0,
+    now_s: Callable[[], float] = time.monotonic,
+    unix_s: Callable[[], float] = time.time,
 ) -> Bus:
-    """Open a bus: kind "zenoh" (config_path: JSON5 file, default configs/zenoh/peer.json5;
-    loop: the asyncio loop callbacks run on, default the running one) or "memory"
-    (network: the MemoryNetwork to join; required)."""
+    """Open a bus endpoint for `sysid` (None: a ground station).
+
+    kind "zenoh" (config_path: JSON5 file or profile name, default configs/zenoh/peer.json5;
+    loop: the asyncio loop callbacks run on, default the running one) or "memory" (network:
+    the MemoryNetwork to join; required). `security`: a secure BusSecurity (from
+    `shiner_uav.keys.keyring.Keyring.bus_security`) signs and verifies everything; None or
+    `BusSecurity.insecure()` keeps unsigned messages and logs a loud warning. `rx_loss`:
+    probability of dropping each received payload, seeded by `seed` (a test fault).
+    `now_s` / `unix_s`: the receiver's clocks for verification (fake-clock tests).
+    """
     if kind == "zenoh":
         from shiner_uav.bus.zenoh_bus import ZenohBus
 
-        return ZenohBus(swarm, sysid, config_path, loop)
-    if kind == "memory":
+        raw: Bus = ZenohBus(swarm, sysid, config_path, loop, rx_loss=rx_loss, seed=seed)
+    elif kind == "memory":
         if network is None:
             raise BusError("a memory bus needs network=MemoryNetwork(...)")
-        return MemoryBus(network, swarm, sysid)
-    raise BusError(f"unknown bus kind {kind!r} (known: zenoh, memory)")
+        raw = MemoryBus(network, swarm, sysid, rx_loss=rx_loss, seed=seed)
+    else:
+        raise BusError(f"unknown bus kind {kind!r} (known: zenoh, memory)")
+    if security is None or not security.secure:
+        warn_insecure(swarm, "ground station" if sysid is None else f"sysid {sysid}")
+        return raw
+    from shiner_uav.bus.secure_bus import SecureBus
+
+    return SecureBus(raw, swarm, sysid, security, now_s=now_s, unix_s=unix_s)

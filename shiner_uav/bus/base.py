@@ -1,11 +1,20 @@
-"""The bus interface the agent codes against: publish own state, hear everyone else's."""
+"""The bus interface the agent and the ground side code against.
+
+A bus endpoint is bound to one swarm and (for a drone) one sysid. `publish` / `subscribe`
+are the neighbour exchange (own state out, others' states in); `put` / `listen` carry any
+key of the scheme (status, commands, acks: `shiner_uav.bus.keyexpr`). Callbacks always run
+on the asyncio loop thread (or synchronously, for the in-memory bus without a loop) and
+never for the endpoint's own publications. A raw bus delivers payloads as received; a
+secure bus (`shiner_uav.bus.secure_bus`) delivers only verified message bodies.
+"""
 
 from __future__ import annotations
 
+import random
 from typing import Callable, Protocol
 
 Callback = Callable[[str, bytes], None]
-"""Called with (key expression, payload bytes) for each received state payload."""
+"""Called with (key expression, payload bytes) for each received payload."""
 
 
 class BusError(Exception):
@@ -13,12 +22,12 @@ class BusError(Exception):
 
 
 class Bus(Protocol):
-    """A neighbour-exchange transport bound to one swarm and one sysid.
+    """A transport endpoint on ``shiner/<swarm>/**`` (see the module docstring).
 
     `publish` sends on ``shiner/<swarm>/state/<sysid>``; `subscribe` callbacks receive every
-    other drone's payloads on ``shiner/<swarm>/state/*`` (never this bus's own publications),
-    always on the asyncio loop thread (or synchronously, for the in-memory bus without a loop).
-    Payloads are delivered raw: validate them with a NeighbourTable.
+    other drone's payloads on ``shiner/<swarm>/state/*``. `listen` expressions of one
+    endpoint should not overlap (each delivery is verified once, on the expression that
+    received it).
     """
 
     counters: dict[str, int]
@@ -27,4 +36,22 @@ class Bus(Protocol):
 
     def subscribe(self, callback: Callback) -> None: ...
 
+    def put(self, key: str, payload: bytes) -> None: ...
+
+    def listen(self, key_expr: str, callback: Callback) -> None: ...
+
     def close(self) -> None: ...
+
+
+class RxLoss:
+    """Seeded random loss of received payloads (the `--fault-bus-rx-loss` fault)."""
+
+    def __init__(self, probability: float = 0.0, seed: int = 0) -> None:
+        if not 0.0 <= probability <= 1.0:
+            raise BusError(f"rx_loss must be in [0, 1], got {probability}")
+        self.probability = float(probability)
+        self._rng = random.Random(seed)
+
+    def drop(self) -> bool:
+        """Whether to drop the next received payload."""
+        return self.probability > 0.0 and self._rng.random() < self.probability

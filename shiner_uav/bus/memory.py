@@ -1,7 +1,8 @@
 """An in-memory bus for tests: many MemoryBus endpoints on one MemoryNetwork.
 
-Delivery is synchronous inside `publish` by default (deterministic, fake-clock friendly);
-with a `loop` it is scheduled on that loop like the Zenoh bus. Failure injection: seeded
+Delivery is synchronous inside `publish` / `put` by default (deterministic, fake-clock
+friendly); with a `loop` it is scheduled on that loop like the Zenoh bus. Subscriptions
+match key expressions as Zenoh does (`keyexpr.key_matches`). Failure injection: seeded
 random drops, per-link blocking, a fixed delay (needs a `clock`, then `pump()` delivers
 what is due, or a `loop`, then loop.call_later), and `inject` for raw/hostile payloads.
 """
@@ -13,8 +14,8 @@ import itertools
 import random
 from typing import Any
 
-from shiner_uav.bus.base import BusError, Callback
-from shiner_uav.bus.wire import state_key, validate_swarm
+from shiner_uav.bus.base import BusError, Callback, RxLoss
+from shiner_uav.bus.keyexpr import key_matches, state_key, state_wildcard, validate_swarm
 
 
 class MemoryNetwork:
@@ -41,10 +42,12 @@ class MemoryNetwork:
         self.drop_probability = float(drop_probability)
         self._rng = random.Random(seed)
         self._buses: list[MemoryBus] = []
-        self._blocked: set[tuple[int, int | None]] = set()
+        self._blocked: set[tuple[int | None, int | None]] = set()
         self._queue: list[tuple[float, int, MemoryBus, str, bytes]] = []
         self._order = itertools.count()
         self.counters: dict[str, int] = {"published": 0, "delivered": 0, "dropped": 0, "blocked": 0}
+        self.taps: list[Callback] = []
+        """Called with every (key, payload) sent on the network: a passive eavesdropper."""
 
     # -- failure injection ------------------------------------------------------------
     def block(self, src_sysid: int, dst_sysid: int | None = None) -> None:
@@ -56,10 +59,13 @@ class MemoryNetwork:
         self._blocked.discard((src_sysid, dst_sysid))
 
     def inject(self, swarm: str, key: str, payload: bytes) -> None:
-        """Deliver raw bytes on `key` to every bus of `swarm` (a hostile or broken peer)."""
+        """Deliver raw bytes on `key` to every bus of `swarm` (a hostile or broken peer).
+
+        Injection reaches every callback even if the key matches none of its expressions,
+        so that receivers' own key validation is exercised too."""
         for bus in list(self._buses):
             if bus.swarm == swarm:
-                self._deliver(bus, key, bytes(payload))
+                self._deliver(bus, key, bytes(payload), True)
 
     def pump(self) -> int:
         """Deliver queued (delayed) payloads that are due at clock.now(); returns how many."""
@@ -87,6 +93,8 @@ class MemoryNetwork:
 
     def _send(self, sender: MemoryBus, key: str, payload: bytes) -> None:
         self.counters["published"] += 1
+        for tap in list(self.taps):
+            tap(key, payload)
         if self.delay_s > 0 and self.clock is not None:
             self.pump()
         for bus in list(self._buses):
@@ -108,43 +116,64 @@ class MemoryNetwork:
             else:
                 self._deliver(bus, key, payload)
 
-    def _deliver(self, bus: MemoryBus, key: str, payload: bytes) -> None:
+    def _deliver(self, bus: MemoryBus, key: str, payload: bytes, raw: bool = False) -> None:
         if bus.closed:
             return
         self.counters["delivered"] += 1
-        bus._receive(key, payload)
+        bus._receive(key, payload, raw)
 
 
 class MemoryBus:
-    """One drone's endpoint on a MemoryNetwork; implements the Bus protocol."""
+    """One endpoint on a MemoryNetwork; implements the Bus protocol.
 
-    def __init__(self, network: MemoryNetwork, swarm: str, sysid: int) -> None:
+    `sysid` None is a ground station (it cannot `publish` a state). `rx_loss`: probability
+    of dropping each received payload (seeded by `seed`).
+    """
+
+    def __init__(self, network: MemoryNetwork, swarm: str, sysid: int | None, *, rx_loss: float = 0.0,
+                 seed: int = 0) -> None:
         self.network = network
         self.swarm = validate_swarm(swarm)
         self.sysid = sysid
-        self.key = state_key(swarm, sysid)
+        self.key = state_key(swarm, sysid) if sysid is not None else None
         self.closed = False
-        self.counters: dict[str, int] = {"published": 0, "received": 0}
-        self._callbacks: list[Callback] = []
+        self.counters: dict[str, int] = {"published": 0, "received": 0, "rx_dropped": 0}
+        self._subs: dict[str, list[Callback]] = {}
+        self._rx_loss = RxLoss(rx_loss, seed)
         network._attach(self)
 
     def publish(self, payload: bytes) -> None:
-        """Send `payload` to the other buses of this swarm."""
+        """Send `payload` on this drone's state key to the other buses of this swarm."""
+        if self.key is None:
+            raise BusError("a ground-station bus (sysid None) has no state key to publish on")
+        self.put(self.key, payload)
+
+    def put(self, key: str, payload: bytes) -> None:
+        """Send `payload` on `key` to the other buses of this swarm."""
         if self.closed:
-            raise BusError(f"memory bus {self.key} is closed")
+            raise BusError(f"memory bus of {self.swarm}/{self.sysid} is closed")
         self.counters["published"] += 1
-        self.network._send(self, self.key, bytes(payload))
+        self.network._send(self, key, bytes(payload))
 
     def subscribe(self, callback: Callback) -> None:
-        """Call `callback(key, payload)` for every payload another bus of this swarm sends."""
-        self._callbacks.append(callback)
+        """Call `callback(key, payload)` for every state another bus of this swarm sends."""
+        self.listen(state_wildcard(self.swarm), callback)
+
+    def listen(self, key_expr: str, callback: Callback) -> None:
+        """Call `callback(key, payload)` for every payload on a key matching `key_expr`."""
+        self._subs.setdefault(key_expr, []).append(callback)
 
     def close(self) -> None:
         """Leave the network; idempotent."""
         self.closed = True
         self.network._detach(self)
 
-    def _receive(self, key: str, payload: bytes) -> None:
+    def _receive(self, key: str, payload: bytes, raw: bool = False) -> None:
         self.counters["received"] += 1
-        for callback in list(self._callbacks):
-            callback(key, payload)
+        if self._rx_loss.drop():
+            self.counters["rx_dropped"] += 1
+            return
+        for expr, callbacks in list(self._subs.items()):
+            if raw or key_matches(expr, key):
+                for callback in list(callbacks):
+                    callback(key, payload)

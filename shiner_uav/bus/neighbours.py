@@ -1,8 +1,14 @@
 """The neighbour table: the latest validated state heard from each other drone.
 
 Pure: payloads and times in, neighbours out; no I/O, no threads, no clocks of its own.
-`now_s` is the caller's local monotonic time (receive time / query time), `now_unix_s`
-the caller's unix time (only for the send-time plausibility check).
+`now_s` is the caller's local monotonic time (receive time / query time): staleness is
+judged on it alone. `now_unix_s` is the caller's unix time, used only to report each
+sender's clock offset. The sender's `sent_time_s` is a plausibility check against that
+sender's own earlier stamps (`shiner_uav.bus.clocks`): a companion whose clock is 5 s (or 5
+years) off is still heard, a message held back for more than the window is ``late``.
+
+With security on, payloads reach the table only after the bus verified their signature
+(`shiner_uav.bus.security`); the table's checks are the same in both modes.
 """
 
 from __future__ import annotations
@@ -11,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shiner_uav.bus.clocks import ClockWindow, SenderClocks
 from shiner_uav.bus.wire import (
     DEFAULT_LIMITS,
     REASONS,
@@ -22,9 +29,15 @@ from shiner_uav.bus.wire import (
     sysid_from_key,
 )
 
-COUNTER_NAMES = ("accepted", "bad_key", *REASONS, "out_of_sequence", "own_sysid")
+COUNTER_NAMES = ("accepted", "bad_key", *REASONS, "out_of_sequence", "own_sysid", "late", "early",
+                 "frame_mismatch")
 """Keys of `NeighbourTable.counters`. ``own_sysid`` counts payloads on our own key: our own
-echo is never delivered by the buses, so a non-zero count means another drone uses our sysid."""
+echo is never delivered by the buses, so a non-zero count means another drone uses our sysid.
+``late`` / ``early``: the send time is implausible for that sender (clocks.py);
+``frame_mismatch``: the sender flies in another swarm frame (another reference point).
+Every offered payload increments exactly one of these. Clock findings that are not
+rejections (``large_offset``: senders whose clock is more than the window's
+`large_offset_s` off ours; ``clock_step``) are in `clock_counters`."""
 
 
 @dataclass(frozen=True)
@@ -61,12 +74,25 @@ class NeighbourTable:
     again after at most `staleness_s`.
     """
 
-    def __init__(self, own_sysid: int, staleness_s: float, limits: WireLimits = DEFAULT_LIMITS) -> None:
+    def __init__(
+        self,
+        own_sysid: int,
+        staleness_s: float,
+        limits: WireLimits = DEFAULT_LIMITS,
+        *,
+        frame_id: int = 0,
+        clock_window: ClockWindow | None = None,
+    ) -> None:
+        """`frame_id`: this drone's swarm frame (wire.frame_id_of its reference point); when
+        both it and a sender's are non-zero they must agree. `clock_window`: the send-time
+        plausibility window (default: late by more than `staleness_s` is late)."""
         if not staleness_s > 0:
             raise ValueError(f"`staleness_s` must be > 0, got {staleness_s}")
         self.own_sysid = own_sysid
         self.staleness_s = float(staleness_s)
         self.limits = limits
+        self.frame_id = int(frame_id)
+        self.clocks = SenderClocks(clock_window or ClockWindow(late_s=self.staleness_s))
         self.counters: dict[str, int] = dict.fromkeys(COUNTER_NAMES, 0)
         self._entries: dict[int, tuple[StateMessage, float]] = {}
 
@@ -88,15 +114,32 @@ class NeighbourTable:
         except WireError as exc:
             self.counters[exc.reason] += 1
             return False
+        if self.frame_id and msg.frame_id and msg.frame_id != self.frame_id:
+            self.counters["frame_mismatch"] += 1
+            return False
         previous = self._entries.get(key_sysid)
         if previous is not None:
             last, received_s = previous
             if msg.seq <= last.seq and now_s - received_s <= self.staleness_s:
                 self.counters["out_of_sequence"] += 1
                 return False
+        verdict = self.clocks.check(key_sysid, msg.sent_time_s, now_s)
+        if verdict is not None:
+            self.counters[verdict] += 1
+            return False
+        self.clocks.accept(key_sysid, msg.sent_time_s, now_s, now_unix_s)
         self._entries[key_sysid] = (msg, float(now_s))
         self.counters["accepted"] += 1
         return True
+
+    @property
+    def clock_counters(self) -> dict[str, int]:
+        """``large_offset`` and ``clock_step`` counts (see shiner_uav.bus.clocks)."""
+        return {k: v for k, v in self.clocks.counters.items() if k in ("large_offset", "clock_step")}
+
+    def clock_offsets(self, now_s: float, now_unix_s: float) -> dict[int, float]:
+        """Each sender's clock minus ours (seconds, from its `sent_time_s`; less latency)."""
+        return self.clocks.offsets(now_s, now_unix_s)  # type: ignore[return-value]
 
     def fresh(self, now_s: float) -> list[Neighbour]:
         """Neighbours heard within `staleness_s` of `now_s`, in sysid order."""

@@ -110,14 +110,15 @@ def test_stale_entries_are_dropped():
 
 def test_rebooted_agent_is_heard_again_once_its_entry_went_stale():
     table = NeighbourTable(own_sysid=1, staleness_s=0.5)
-    assert table.offer(key(2), payload(2, seq=1000), 0.0, NOW_UNIX)
+    t = NOW_UNIX  # the sender's clock runs with ours (send times are checked per sender)
+    assert table.offer(key(2), payload(2, seq=1000, sent_time_s=t), 0.0, t)
     # reboot: seq restarts at 0; refused while the old entry is still fresh ...
-    assert not table.offer(key(2), payload(2, seq=0), 0.3, NOW_UNIX)
+    assert not table.offer(key(2), payload(2, seq=0, sent_time_s=t + 0.3), 0.3, t + 0.3)
     # ... accepted once it has gone stale, and sequencing continues from the new seq
-    assert table.offer(key(2), payload(2, seq=1, north_m=7.0), 0.6, NOW_UNIX)
+    assert table.offer(key(2), payload(2, seq=1, north_m=7.0, sent_time_s=t + 0.6), 0.6, t + 0.6)
     assert snapshot(table, 0.6) == [(2, 1, 7.0)]
-    assert not table.offer(key(2), payload(2, seq=1), 0.7, NOW_UNIX)
-    assert table.offer(key(2), payload(2, seq=2), 0.8, NOW_UNIX)
+    assert not table.offer(key(2), payload(2, seq=1, sent_time_s=t + 0.7), 0.7, t + 0.7)
+    assert table.offer(key(2), payload(2, seq=2, sent_time_s=t + 0.8), 0.8, t + 0.8)
 
 
 def test_staleness_must_be_positive():

@@ -18,6 +18,7 @@ from shiner_uav.bus.wire import (
     WireLimits,
     decode_state,
     encode_state,
+    frame_id_of,
     state_key,
     state_wildcard,
     sysid_from_key,
@@ -47,7 +48,7 @@ def test_round_trip_is_exact_and_compact():
     msg = make()
     payload = encode_state(msg)
     assert decode_state(payload, 3, NOW, WireLimits()) == msg
-    assert len(payload) < 100 < MAX_PAYLOAD_BYTES
+    assert len(payload) < 90 < MAX_PAYLOAD_BYTES
     assert decode_state(encode_state(make(sensor=None)), 3, NOW).sensor is None
 
 
@@ -95,8 +96,16 @@ def test_non_finite_fields_are_rejected(field, value):
         dict(north_m=8_000.0, east_m=8_000.0),
         dict(down_m=-2_500.0),
         dict(vn_mps=40.0, ve_mps=40.0),
-        dict(sent_time_s=NOW + 10.0),
-        dict(sent_time_s=NOW - 100.0),
+        dict(sent_time_s=-1.0),  # before 1970
+        dict(sent_time_s=5e9),  # after 2106
+        dict(sensor=1e308),
+        dict(sensor=-2e6),
+        dict(north_m=5e-324),  # subnormal
+        dict(east_m=-2.2e-310),
+        dict(vd_mps=1e-320),
+        dict(north_m=10_001.0, east_m=0.0),
+        dict(vn_mps=51.0),
+        dict(frame_id=2**32),
         dict(seq=-1),
         dict(sysid=0),
         dict(sysid=300),
@@ -105,6 +114,31 @@ def test_non_finite_fields_are_rejected(field, value):
 def test_implausible_values_are_rejected(changes):
     key_sysid = changes.get("sysid", 3)
     assert reason_of(encode_state(make(**changes)), key_sysid=key_sysid) == "implausible"
+
+
+def test_send_time_window_is_optional_and_absolute_only_when_asked():
+    # by default the receiver's unix clock is not a reason to refuse (the table checks per sender)
+    assert decode_state(encode_state(make(sent_time_s=NOW + 3600)), 3, NOW).sent_time_s == NOW + 3600
+    assert decode_state(encode_state(make(sent_time_s=1.0)), 3, NOW).sent_time_s == 1.0
+    windowed = WireLimits(max_future_s=2.0, max_past_s=30.0)
+    assert reason_of(encode_state(make(sent_time_s=NOW + 10.0)), limits=windowed) == "implausible"
+    assert reason_of(encode_state(make(sent_time_s=NOW - 100.0)), limits=windowed) == "implausible"
+
+
+def test_arrays_of_the_wrong_length_are_rejected():
+    fields = list(msgspec.msgpack.decode(encode_state(make())))
+    assert reason_of(msgspec.msgpack.encode(fields + [0])) == "malformed"  # an extra trailing element
+    assert reason_of(msgspec.msgpack.encode(fields + [None, None])) == "malformed"
+    assert reason_of(msgspec.msgpack.encode(fields[:-1])) == "malformed"  # frame_id missing
+    # a version 1 message (12 fields) is a version error, not a short v2 one
+    assert reason_of(msgspec.msgpack.encode([1] + fields[1:-1])) == "version"
+
+
+def test_zero_and_none_are_fine_and_frame_id_round_trips():
+    msg = make(north_m=0.0, east_m=-0.0, vn_mps=0.0, sensor=None, frame_id=frame_id_of(47.39, 8.54, 488.0))
+    assert decode_state(encode_state(msg), 3) == msg
+    assert frame_id_of(47.39, 8.54, 488.0) != frame_id_of(47.39, 8.5400001, 488.0)
+    assert frame_id_of(47.39, 8.54, 488.0) == frame_id_of(47.39000000001, 8.54, 488.0)
 
 
 def test_limits_are_configurable():

@@ -1,0 +1,272 @@
+"""Signatures on the bus: sign on publish, verify on receive, before anything decodes a message.
+
+Every state, status, ack and command is wrapped in the envelope of `shiner_uav.bus.envelope`
+and signed with Ed25519 (`cryptography`) by its sender: a drone with its own key, the
+operator with the operator key. A receiver checks, cheapest first, and counts each refusal:
+
+====================  ================================================================
+``bad_key``           not a key of the scheme (keyexpr.parse_key), or another swarm
+``oversized``         longer than envelope.MAX_ENVELOPE_BYTES
+``unsigned``          a bare message without envelope (an --insecure sender, an attacker)
+``malformed``         neither: too short, wrong tag, stamp out of range
+``unknown_sender``    no roster entry for the key's sysid (or no operator key, for cmd/)
+``revoked``           the roster entry is revoked
+``replayed``          stamp not above the last accepted stamp on that key (or our own
+                      messages echoed back to us)
+``late`` / ``early``  the stamp is implausible for that sender's clock (clocks.py)
+``rate_limited``      more signature checks than `verify_rate_hz` for that sender: a flood
+                      of forgeries costs a bounded amount of CPU
+``bad_signature``     the signature does not verify
+====================  ================================================================
+
+Only a message that passed every check changes any state (the last stamp per key, the
+sender's clock estimate): a forger's huge stamp or sequence number changes nothing, and the
+real sender is never locked out by it. Replay windows are per key and kept for the
+receiver's lifetime (not reset when a neighbour goes stale); a sender's stamps never go
+back because the Signer persists a floor (as ArduPilot saves its MAVLink signing timestamp
+every 30 s, libraries/GCS_MAVLink/GCS_Signing.cpp, and raises it to GPS time), so a
+rebooted drone whose clock restarted in 1970 is still heard.
+
+Decided: one operator session signs at a time (two ground stations sharing the operator key
+must keep their clocks within the window, or the later one's commands count as replayed).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Callable, Hashable
+
+from cryptography.exceptions import InvalidSignature
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
+
+from shiner_uav.bus import envelope
+from shiner_uav.bus.clocks import ClockWindow, SenderClocks
+from shiner_uav.bus.errors import WireError
+from shiner_uav.bus.keyexpr import parse_key, validate_swarm
+from shiner_uav.keys.roster import OPERATOR, Roster
+
+log = logging.getLogger(__name__)
+
+REJECTIONS = ("bad_key", "oversized", "unsigned", "malformed", "unknown_sender", "revoked", "replayed",
+              "late", "early", "rate_limited", "bad_signature")
+COUNTER_NAMES = ("verified", *REJECTIONS)
+
+
+class Rejected(Exception):
+    """A payload refused by the Verifier; `reason` is one of REJECTIONS."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+def _unix_us() -> int:
+    return time.time_ns() // 1000
+
+
+class Signer:
+    """Signs payloads for one identity (a sysid, or "operator") with strictly increasing stamps.
+
+    The stamp is the signer's unix clock in microseconds, shifted forward once at start so
+    that it is above `floor_us` (the last persisted stamp plus a margin), and never less than
+    the previous stamp + 1. `persist(stamp_us)` is called at most every `persist_every_s` of
+    stamp time, so the floor survives a restart.
+    """
+
+    def __init__(
+        self,
+        identity: int | str,
+        private_key: Ed25519PrivateKey,
+        *,
+        unix_us: Callable[[], int] = _unix_us,
+        floor_us: int = 0,
+        persist: Callable[[int], None] | None = None,
+        persist_every_s: float = 10.0,
+    ) -> None:
+        self.identity = identity
+        self._key = private_key
+        self.public_key = private_key.public_key()
+        self._unix_us = unix_us
+        now = unix_us()
+        self.shift_us = max(0, int(floor_us) - now)
+        self.last_stamp_us = 0
+        self._persist = persist
+        self._persist_every_us = int(persist_every_s * 1e6)
+        self._persisted_us = -(2**63)
+        self.signed = 0
+
+    def next_stamp(self) -> int:
+        """The next stamp (microseconds), strictly above the previous one."""
+        stamp = max(self.last_stamp_us + 1, self._unix_us() + self.shift_us)
+        self.last_stamp_us = stamp
+        if self._persist is not None and stamp - self._persisted_us >= self._persist_every_us:
+            self._persisted_us = stamp
+            self._persist(stamp)
+        return stamp
+
+    def sign(self, key: str, body: bytes) -> bytes:
+        """The envelope of `body` for key expression `key`, signed."""
+        head_and_body = envelope.head(self.next_stamp()) + body
+        self.signed += 1
+        return head_and_body + self._key.sign(envelope.signed_bytes(key, head_and_body))
+
+
+class _Bucket:
+    """A token bucket: `rate_hz` refill, `burst` capacity (monotonic seconds)."""
+
+    __slots__ = ("tokens", "at_s")
+
+    def __init__(self, burst: float, at_s: float) -> None:
+        self.tokens = burst
+        self.at_s = at_s
+
+
+class Verifier:
+    """Checks signed payloads against a roster (see the module docstring for the order).
+
+    `own`: this endpoint's Signer, so that our own messages echoed back are ``replayed``.
+    `window`: the clock plausibility window for stamps. `verify_rate_hz` / `verify_burst`:
+    the signature checks allowed per sender (a drone sends ~7 messages/s).
+    """
+
+    def __init__(
+        self,
+        swarm: str,
+        roster: Roster,
+        *,
+        own: Signer | None = None,
+        window: ClockWindow | None = None,
+        verify_rate_hz: float = 50.0,
+        verify_burst: float = 50.0,
+    ) -> None:
+        self.swarm = validate_swarm(swarm)
+        self.own = own
+        self.clocks = SenderClocks(window)
+        self.verify_rate_hz = float(verify_rate_hz)
+        self.verify_burst = float(verify_burst)
+        self.counters: dict[str, int] = dict.fromkeys(COUNTER_NAMES, 0)
+        self._last_stamp: dict[str, int] = {}
+        self._buckets: dict[Hashable, _Bucket] = {}
+        self.set_roster(roster)
+
+    def set_roster(self, roster: Roster) -> None:
+        """Use a new roster (after `keys add` / `keys revoke`); public keys are parsed once."""
+        if roster.swarm != self.swarm:
+            raise ValueError(f"roster is for swarm {roster.swarm!r}, not {self.swarm!r}")
+        keys: dict[Hashable, Ed25519PublicKey] = {}
+        revoked: set[Hashable] = set()
+        senders: list[Hashable] = [*roster.drones, OPERATOR]
+        for sender in senders:
+            entry = roster.entry(sender)  # type: ignore[arg-type]
+            if entry is None:
+                continue
+            if entry.revoked:
+                revoked.add(sender)
+                self.clocks.forget(sender)
+            else:
+                keys[sender] = Ed25519PublicKey.from_public_bytes(entry.public_key)
+        self.roster = roster
+        self._keys = keys
+        self._revoked = revoked
+
+    def _reject(self, reason: str) -> Rejected:
+        self.counters[reason] += 1
+        return Rejected(reason)
+
+    def _take_token(self, sender: Hashable, now_s: float) -> bool:
+        bucket = self._buckets.get(sender)
+        if bucket is None:
+            bucket = self._buckets[sender] = _Bucket(self.verify_burst, now_s)
+        bucket.tokens = min(self.verify_burst, bucket.tokens + (now_s - bucket.at_s) * self.verify_rate_hz)
+        bucket.at_s = now_s
+        if bucket.tokens < 1.0:
+            return False
+        bucket.tokens -= 1.0
+        return True
+
+    def verify(self, key: str, payload: bytes, now_s: float, now_unix_s: float) -> bytes:
+        """The message inside `payload` received on `key` at monotonic `now_s`, if genuine;
+        raises Rejected (and counts it) otherwise."""
+        try:
+            parsed = parse_key(key, self.swarm)
+        except WireError:
+            raise self._reject("bad_key") from None
+        if len(payload) > envelope.MAX_ENVELOPE_BYTES:
+            raise self._reject("oversized")
+        parts = envelope.split(payload)
+        if parts is None:
+            raise self._reject("unsigned" if envelope.looks_unsigned(payload) else "malformed")
+        stamp_us, head_and_body, body, signature = parts
+        sender = parsed.sender
+        public_key = self._keys.get(sender)
+        if public_key is None:
+            raise self._reject("revoked" if sender in self._revoked else "unknown_sender")
+        last = self._last_stamp.get(key)
+        if last is not None and stamp_us <= last:
+            raise self._reject("replayed")
+        if self.own is not None and sender == self.own.identity and stamp_us <= self.own.last_stamp_us:
+            raise self._reject("replayed")
+        verdict = self.clocks.check(sender, stamp_us / 1e6, now_s)
+        if verdict is not None:
+            raise self._reject(verdict)
+        if not self._take_token(sender, now_s):
+            raise self._reject("rate_limited")
+        try:
+            public_key.verify(signature, envelope.signed_bytes(key, head_and_body))
+        except InvalidSignature:
+            raise self._reject("bad_signature") from None
+        self._last_stamp[key] = stamp_us
+        was_large = self.clocks.counters["large_offset"]
+        self.clocks.accept(sender, stamp_us / 1e6, now_s, now_unix_s)
+        if self.clocks.counters["large_offset"] != was_large:
+            log.warning("clock of %s is %.1f s off this computer's clock (signing stamps); still heard",
+                        sender if sender == OPERATOR else f"sysid {sender}",
+                        self.clocks.offset_s(sender, now_s, now_unix_s) or 0.0)
+        self.counters["verified"] += 1
+        return body
+
+    def rejected_total(self) -> int:
+        """All refusals so far (for a status message's `rejected`)."""
+        return sum(v for k, v in self.counters.items() if k != "verified")
+
+
+class BusSecurity:
+    """What a bus endpoint needs to sign and verify; `insecure()` for quick local runs.
+
+    Build it with `shiner_uav.keys.keyring.Keyring.bus_security` (which reads the key files)
+    or directly from a Signer and a Roster (tests).
+    """
+
+    def __init__(self, signer: Signer | None, roster: Roster | None, *, window: ClockWindow | None = None,
+                 verify_rate_hz: float = 50.0) -> None:
+        if (signer is None) != (roster is None):
+            raise ValueError("a secure bus needs both a signer and a roster (or neither: insecure)")
+        self.signer = signer
+        self.roster = roster
+        self.window = window
+        self.verify_rate_hz = verify_rate_hz
+
+    @classmethod
+    def insecure(cls) -> BusSecurity:
+        """Unsigned messages, nothing verified: only for local test runs."""
+        return cls(None, None)
+
+    @property
+    def secure(self) -> bool:
+        return self.signer is not None
+
+    def verifier(self, swarm: str) -> Verifier:
+        """A Verifier for this endpoint (secure mode only)."""
+        assert self.roster is not None
+        return Verifier(swarm, self.roster, own=self.signer, window=self.window,
+                        verify_rate_hz=self.verify_rate_hz, verify_burst=self.verify_rate_hz)
+
+
+INSECURE_WARNING = ("INSECURE BUS: messages on shiner/%s/** are neither signed nor verified; any host on "
+                    "the network can steer this swarm. Use a keyring (shiner-uav keys init) for flight.")
+
+
+def warn_insecure(swarm: str, who: str) -> None:
+    """The loud start-up line of an insecure endpoint."""
+    log.warning("%s: " + INSECURE_WARNING, who, swarm)
