@@ -15,6 +15,7 @@ CongestionControl.DROP and express: the latest state matters, a put never blocks
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import re
 import threading
@@ -58,13 +59,38 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(_RUST_LOCATION.sub("", str(exc)).split())
 
 
+_TLS_FILES = ("root_ca_certificate", "listen_certificate", "listen_private_key",
+              "connect_certificate", "connect_private_key")
+_TLS_SECRETS = ("listen_private_key", "connect_private_key")
+
+
 def load_zenoh_config(name_or_path: str | Path | None) -> tuple[zenoh.Config, Path]:
-    """Parse a Zenoh JSON5 config file; BusError naming the file if it is malformed."""
+    """Parse a Zenoh JSON5 config file; BusError naming the file if it is malformed.
+
+    Relative TLS file paths (transport/link/tls/*) are resolved against the config file's
+    directory (the keyring's profiles use them, so a bundle can move); a missing TLS file or
+    a private key readable by group or others is refused, naming the file."""
     path = resolve_zenoh_config(name_or_path)
     try:
-        return zenoh.Config.from_file(str(path)), path
+        config = zenoh.Config.from_file(str(path))
     except zenoh.ZError as exc:
         raise BusError(f"{path}: malformed Zenoh config: {_one_line(exc)}") from None
+    for field in _TLS_FILES:
+        value = json.loads(config.get_json(f"transport/link/tls/{field}"))
+        if not isinstance(value, str):
+            continue
+        file = Path(value) if Path(value).is_absolute() else (path.parent / value).resolve()
+        if not file.is_file():
+            raise BusError(f"{path}: transport/link/tls/{field}: file not found: {file}")
+        if field in _TLS_SECRETS:
+            from shiner_uav.keys.keyring import KeyringError, check_secret_file
+
+            try:
+                check_secret_file(file)
+            except KeyringError as exc:
+                raise BusError(str(exc)) from None
+        config.insert_json5(f"transport/link/tls/{field}", json.dumps(str(file)))
+    return config, path
 
 
 class ZenohBus:
