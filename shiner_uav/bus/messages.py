@@ -251,3 +251,25 @@ def make_ack(sysid: int, cmd: SwarmCommand, accepted: bool, detail: str, phase: 
     """An acknowledgement of `cmd`; `detail` is cut to its wire length and made printable."""
     clean = "".join(ch if " " <= ch <= "~" else "?" for ch in str(detail))[:MAX_DETAIL_LEN]
     return CommandAck(WIRE_VERSION, sysid, cmd.cmd_id, cmd.kind, bool(accepted), clean, phase, float(sent_time_s))
+
+
+_STATUS_DEFAULTS = dict(mode="", armed=False, lat_deg=None, lon_deg=None, alt_amsl_m=None, relative_alt_m=None,
+                        battery_pct=None, battery_v=None, gps_fix=0, satellites=0, neighbours=0, failsafe="",
+                        failsafe_age_s=None, clock_offset_s=None, last_cmd_id=0, uptime_s=0.0, rejected=0,
+                        frame_id=0)
+
+
+def make_status(sysid: int, seq: int, sent_time_s: float, phase: str, flight_state: FlightState,
+                **fields) -> StatusMessage:
+    """A StatusMessage with every field not given at its "unknown" default (None, 0, "");
+    ValueError naming the field if the result would be refused by receivers."""
+    unknown = set(fields) - set(_STATUS_DEFAULTS)
+    if unknown:
+        raise ValueError(f"unknown status field {sorted(unknown)[0]!r}")
+    values = {**_STATUS_DEFAULTS, **fields}
+    msg = StatusMessage(WIRE_VERSION, sysid, seq, float(sent_time_s), phase, flight_state, **values)
+    try:
+        validate_status(msg)
+    except WireError as exc:
+        raise ValueError(exc.detail or exc.reason) from None
+    return msg
