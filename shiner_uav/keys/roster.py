@@ -148,8 +148,8 @@ def parse_sysids(text: str) -> list[int]:
     out: set[int] = set()
     for part in str(text).split(","):
         part = part.strip()
-        lo, _, hi = part.partition("-")
-        if not lo.isdigit() or (hi and not hi.isdigit()):
+        lo, dash, hi = part.partition("-")
+        if not lo.isdigit() or (dash and not hi.isdigit()):
             raise ValueError(f"bad sysid range {part!r} (e.g. 1-20 or 1,4,7-9)")
         a, b = int(lo), int(hi or lo)
         if not MIN_SYSID <= a <= b <= MAX_SYSID:
