@@ -52,7 +52,8 @@ class SecureBus:
         sec = self.verifier.counters
         out["verified"] = sec["verified"]
         out["rejected"] = self.verifier.rejected_total()
-        out.update({f"rejected_{k}": v for k, v in sec.items() if k != "verified"})
+        out["decimated"] = sec["decimated"]
+        out.update({f"rejected_{k}": v for k, v in sec.items() if k not in ("verified", "decimated")})
         return out
 
     def publish(self, payload: bytes) -> None:

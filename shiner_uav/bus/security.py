@@ -19,6 +19,11 @@ operator with the operator key. A receiver checks, cheapest first, and counts ea
 ``bad_signature``     the signature does not verify
 ====================  ================================================================
 
+Not a refusal: with `min_interval_s` > 0, a message on a key whose last verified message is
+younger than that is skipped unverified (``decimated``): at 100 neighbours at 5 Hz a drone
+stepping once a second needs far fewer than 500 signature checks a second. Only a verified
+message starts the interval, so a forger cannot make the genuine sender's messages skipped.
+
 Only a message that passed every check changes any state (the last stamp per key, the
 sender's clock estimate): a forger's huge stamp or sequence number changes nothing, and the
 real sender is never locked out by it. Replay windows are per key and kept for the
@@ -50,7 +55,7 @@ log = logging.getLogger(__name__)
 
 REJECTIONS = ("bad_key", "oversized", "unsigned", "malformed", "unknown_sender", "revoked", "replayed",
               "late", "early", "rate_limited", "bad_signature")
-COUNTER_NAMES = ("verified", *REJECTIONS)
+COUNTER_NAMES = ("verified", "decimated", *REJECTIONS)
 
 
 class Rejected(Exception):
@@ -127,7 +132,8 @@ class Verifier:
 
     `own`: this endpoint's Signer, so that our own messages echoed back are ``replayed``.
     `window`: the clock plausibility window for stamps. `verify_rate_hz` / `verify_burst`:
-    the signature checks allowed per sender (a drone sends ~7 messages/s).
+    the signature checks allowed per sender (a drone sends ~7 messages/s). `min_interval_s`:
+    skip messages on a key verified less than this long ago (0: verify every message).
     """
 
     def __init__(
@@ -139,8 +145,11 @@ class Verifier:
         window: ClockWindow | None = None,
         verify_rate_hz: float = 50.0,
         verify_burst: float = 50.0,
+        min_interval_s: float = 0.0,
     ) -> None:
         self.swarm = validate_swarm(swarm)
+        self.min_interval_s = float(min_interval_s)
+        self._last_verified_s: dict[str, float] = {}
         self.own = own
         self.clocks = SenderClocks(window)
         self.verify_rate_hz = float(verify_rate_hz)
@@ -210,6 +219,9 @@ class Verifier:
         verdict = self.clocks.check(sender, stamp_us / 1e6, now_s)
         if verdict is not None:
             raise self._reject(verdict)
+        if self.min_interval_s > 0 and now_s - self._last_verified_s.get(key, -1e18) < self.min_interval_s:
+            self.counters["decimated"] += 1
+            raise Rejected("decimated")
         if not self._take_token(sender, now_s):
             raise self._reject("rate_limited")
         try:
@@ -217,6 +229,7 @@ class Verifier:
         except InvalidSignature:
             raise self._reject("bad_signature") from None
         self._last_stamp[key] = stamp_us
+        self._last_verified_s[key] = now_s
         was_large = self.clocks.counters["large_offset"]
         self.clocks.accept(sender, stamp_us / 1e6, now_s, now_unix_s)
         if self.clocks.counters["large_offset"] != was_large:
@@ -228,7 +241,7 @@ class Verifier:
 
     def rejected_total(self) -> int:
         """All refusals so far (for a status message's `rejected`)."""
-        return sum(v for k, v in self.counters.items() if k != "verified")
+        return sum(v for k, v in self.counters.items() if k not in ("verified", "decimated"))
 
 
 class BusSecurity:
@@ -239,13 +252,14 @@ class BusSecurity:
     """
 
     def __init__(self, signer: Signer | None, roster: Roster | None, *, window: ClockWindow | None = None,
-                 verify_rate_hz: float = 50.0) -> None:
+                 verify_rate_hz: float = 50.0, min_interval_s: float = 0.0) -> None:
         if (signer is None) != (roster is None):
             raise ValueError("a secure bus needs both a signer and a roster (or neither: insecure)")
         self.signer = signer
         self.roster = roster
         self.window = window
         self.verify_rate_hz = verify_rate_hz
+        self.min_interval_s = min_interval_s
 
     @classmethod
     def insecure(cls) -> BusSecurity:
@@ -260,7 +274,8 @@ class BusSecurity:
         """A Verifier for this endpoint (secure mode only)."""
         assert self.roster is not None
         return Verifier(swarm, self.roster, own=self.signer, window=self.window,
-                        verify_rate_hz=self.verify_rate_hz, verify_burst=self.verify_rate_hz)
+                        verify_rate_hz=self.verify_rate_hz, verify_burst=self.verify_rate_hz,
+                        min_interval_s=self.min_interval_s)
 
 
 INSECURE_WARNING = ("INSECURE BUS: messages on shiner/%s/** are neither signed nor verified; any host on "

@@ -279,15 +279,17 @@ class Keyring:
         except OSError:  # a read-only keyring: the clock alone orders stamps (logged by the caller)
             pass
 
-    def bus_security(self, identity: int | str, *, window=None, verify_rate_hz: float = 50.0):
+    def bus_security(self, identity: int | str, *, window=None, verify_rate_hz: float = 50.0,
+                     min_interval_s: float = 0.0):
         """A secure BusSecurity for `identity`: its signer (stamps persisted in state/) and
-        the roster."""
+        the roster (see security.Verifier for the other arguments)."""
         from shiner_uav.bus.security import BusSecurity, Signer
 
         key = self.secret_key(identity)
         signer = Signer(identity, key, floor_us=self.stamp_floor_us(identity),
                         persist=lambda us: self.save_stamp(identity, us), persist_every_s=PERSIST_EVERY_S)
-        return BusSecurity(signer, self.roster(), window=window, verify_rate_hz=verify_rate_hz)
+        return BusSecurity(signer, self.roster(), window=window, verify_rate_hz=verify_rate_hz,
+                           min_interval_s=min_interval_s)
 
     # ------------------------------------------------------------------ MAVLink
 

@@ -201,3 +201,20 @@ def test_held_back_genuine_messages_are_late(world):
     fresh = s2.sign(key, body(2, 20))
     clock.advance(3.0)
     assert check(v, clock, key, fresh) == "late"
+
+
+def test_decimation_skips_recently_verified_keys_but_never_after_a_forgery(world):
+    clock, swarm = world
+    v = verifier(swarm, min_interval_s=0.4)
+    s2 = swarm.signer(2)
+    key = state_key(SW, 2)
+    out = []
+    for k in range(10):
+        clock.advance(0.2)
+        out.append(check(v, clock, key, s2.sign(key, body(2, k))))
+    assert out.count("decimated") == 5 and v.counters["verified"] == 5 and v.rejected_total() == 0
+    # a forgery right after the interval is checked (and fails); the next genuine one is verified
+    clock.advance(0.5)
+    assert check(v, clock, key, envelope.head(s2.last_stamp_us + 5) + body(2) + b"\x00" * 64) == "bad_signature"
+    clock.advance(0.01)
+    assert check(v, clock, key, s2.sign(key, body(2, 99))) == body(2, 99)
