@@ -1,7 +1,8 @@
 """Bus monitor: `python -m shiner_uav.bus --swarm NAME` prints what this computer hears.
 
 Listen-only (never publishes, so it cannot become anyone's neighbour): opens a Zenoh
-session with the given profile, validates every payload with a NeighbourTable, and every
+session with the given profile, validates every payload with a NeighbourTable (after
+verifying its signature against the roster of `--keyring`, for a secure swarm), and every
 --interval seconds prints the fresh neighbours and the rejection counters. Use it on a
 ground station or a companion computer to check that the swarm network works.
 """
@@ -17,7 +18,8 @@ from typing import NoReturn, Sequence
 
 from shiner_uav.bus.base import BusError
 from shiner_uav.bus.neighbours import NeighbourTable
-from shiner_uav.bus.wire import MAX_SYSID, validate_swarm
+from shiner_uav.bus.wire import validate_swarm
+from shiner_uav.keys.keyring import KeyringError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -34,11 +36,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--duration", type=float, default=10.0, help="seconds to listen (default 10; 0 = forever)")
     parser.add_argument("--interval", type=float, default=1.0, help="seconds between reports (default 1)")
     parser.add_argument("--staleness", type=float, default=2.0, help="neighbour staleness limit, s (default 2)")
+    parser.add_argument("--keyring", default=None, metavar="DIR",
+                        help="verify signatures against this keyring's roster (a secure swarm)")
     parser.add_argument("--json", action="store_true", help="one JSON object per report on stdout")
     return parser
 
 
-def _report(table: NeighbourTable, as_json: bool) -> str:
+def _report(table: NeighbourTable, as_json: bool, security: dict[str, int] | None = None) -> str:
     now_s = time.monotonic()
     fresh = table.fresh(now_s)
     if as_json:
@@ -52,8 +56,9 @@ def _report(table: NeighbourTable, as_json: bool) -> str:
                 for n in fresh
             ],
             "counters": table.counters,
+            "security": security,
         })
-    counts = " ".join(f"{k}={v}" for k, v in table.counters.items() if v) or "none"
+    counts = " ".join(f"{k}={v}" for k, v in {**table.counters, **(security or {})}.items() if v) or "none"
     lines = [f"{len(fresh)} fresh neighbour(s); counters: {counts}"]
     for n in fresh:
         sensor = "-" if n.sensor is None else f"{n.sensor:.3f}"
@@ -67,14 +72,30 @@ async def monitor(args: argparse.Namespace) -> int:
     from shiner_uav.bus.zenoh_bus import ZenohBus
 
     table = NeighbourTable(own_sysid=0, staleness_s=args.staleness)  # 0: no vehicle, hear everyone
-    bus = ZenohBus(args.swarm, MAX_SYSID, args.zenoh_config)  # its publisher is never used
-    bus.subscribe(lambda key, payload: table.offer(key, payload, time.monotonic(), time.time()))
+    bus = ZenohBus(args.swarm, None, args.zenoh_config)  # no sysid: no publisher at all
+    offer = lambda key, payload: table.offer(key, payload, time.monotonic(), time.time())  # noqa: E731
+    verifier = None
+    if args.keyring:
+        from shiner_uav.bus.security import Rejected, Verifier
+        from shiner_uav.keys.keyring import Keyring
+
+        verifier = Verifier(args.swarm, Keyring.open(args.keyring).roster())
+
+        def verified(key: str, payload: bytes) -> None:
+            try:
+                offer(key, verifier.verify(key, payload, time.monotonic(), time.time()))
+            except Rejected:
+                pass
+
+        bus.subscribe(verified)
+    else:
+        bus.subscribe(offer)
     print(f"listening on shiner/{args.swarm}/state/* with {bus.config_path}", file=sys.stderr, flush=True)
     try:
         end_s = time.monotonic() + args.duration if args.duration > 0 else float("inf")
         while True:
             await asyncio.sleep(min(args.interval, max(0.0, end_s - time.monotonic())))
-            print(_report(table, args.json), flush=True)
+            print(_report(table, args.json, verifier.counters if verifier else None), flush=True)
             if time.monotonic() >= end_s:
                 return 0
     finally:
@@ -89,7 +110,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.interval > 0 or not args.staleness > 0 or args.duration < 0:
             raise ValueError("--interval and --staleness must be > 0, --duration >= 0")
         return asyncio.run(monitor(args))
-    except (BusError, ValueError) as exc:
+    except (BusError, ValueError, KeyringError) as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

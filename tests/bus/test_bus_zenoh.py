@@ -384,3 +384,42 @@ def test_monitor_bad_arguments_are_one_line_errors():
     result = subprocess.run([sys.executable, "-m", "shiner_uav.bus", "--swarm", "ok", "--zenoh-config", "nope"],
                             capture_output=True, text=True, timeout=30)
     assert result.returncode == 2 and "unknown Zenoh profile 'nope'" in result.stderr
+
+
+def test_monitor_with_a_keyring_verifies_and_counts(tmp_path):
+    import json
+
+    from shiner_uav.keys.keyring import Keyring
+
+    swarm = unique_swarm()
+    ring = Keyring.create(tmp_path / "ring", swarm, [7])
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "shiner_uav.bus", "--swarm", swarm, "--duration", "2.5", "--interval", "0.5",
+         "--json", "--keyring", str(ring.path)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        async def main():
+            signed = open_bus("zenoh", swarm, 7, security=ring.bus_security(7))
+            plain = ZenohBus(swarm, 8)
+            try:
+                deadline = time.monotonic() + 5
+                seq = 0
+                while proc.poll() is None and time.monotonic() < deadline:
+                    seq += 1
+                    signed.publish(state(7, seq))
+                    plain.publish(state(8, seq))
+                    await asyncio.sleep(0.05)
+            finally:
+                signed.close()
+                plain.close()
+
+        asyncio.run(main())
+        out, err = proc.communicate(timeout=10)
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
+    assert proc.returncode == 0, err
+    reports = [json.loads(line) for line in out.splitlines()]
+    assert {n["sysid"] for r in reports for n in r["neighbours"]} == {7}
+    assert reports[-1]["security"]["verified"] > 0 and reports[-1]["security"]["unsigned"] > 0
