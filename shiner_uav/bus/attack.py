@@ -58,6 +58,8 @@ class Attacker:
         self.impersonated: set[int] = set()
         self.seq = 2**62
         self.flood_pool: list[tuple[str, bytes]] = []
+        self.flood: list[tuple[str, str, bytes]] = []
+        self._flood_i = 0
 
     def put(self, kind: str, key: str, payload: bytes) -> None:
         try:
@@ -122,26 +124,40 @@ class Attacker:
                 if "/cmd/" in key:
                     self.put("replay_command", key, payload)
 
-    def flood_batch(self, n: int, stream) -> None:
-        """`n` flood messages on state keys."""
-        for _ in range(n):
-            r = self.rng.random()
-            if r < 0.4 and self.flood_pool:
-                key, payload = self.rng.choice(self.flood_pool)
+    def refill_flood(self, stream, n: int = 300) -> None:
+        """Fresh flood payloads for the next round (built ahead: the flood itself only puts)."""
+        real = self.watch.heard() or [1]
+        targets = real + list(self.phantoms.values())
+        pool: list[tuple[str, str, bytes]] = []
+        now = time.time()
+        for i in range(n):
+            r = i % 10
+            sysid = targets[i % len(targets)]
+            if r < 4 and self.flood_pool:
+                key, payload = self.flood_pool[(i * 7919) % len(self.flood_pool)]
                 if "/state/" not in key:
-                    key = state_key(self.swarm, self.rng.choice(self.watch.heard() or [1]))
-                self.put("flood_replay", key, payload)
-            elif r < 0.7:
-                real = self.watch.heard() or [1]
-                sysid = self.rng.choice(real + list(self.phantoms.values()))
-                body = state_body(sysid, self.rng.randint(0, 2**62), time.time(), self.rng.uniform(-100, 100),
+                    key = state_key(self.swarm, real[i % len(real)])
+                pool.append(("flood_replay", key, payload))
+            elif r < 7:
+                body = state_body(sysid, self.rng.randint(0, 2**62), now, self.rng.uniform(-100, 100),
                                   self.rng.uniform(-100, 100))
-                self.put("flood_forged", state_key(self.swarm, sysid),
-                         forged_envelope(body, self._stamp_ahead(sysid), self.rng))
+                pool.append(("flood_forged", state_key(self.swarm, sysid),
+                             forged_envelope(body, self._stamp_ahead(sysid), self.rng)))
             else:
-                category, _, payload = next(stream)
-                sysid = self.rng.choice(self.watch.heard() or [1])
-                self.put("flood_junk", state_key(self.swarm, sysid), payload)
+                _, _, payload = next(stream)
+                pool.append(("flood_junk", state_key(self.swarm, sysid), payload))
+        self.flood = pool
+        self.flood_pool = self.flood_pool[-500:]
+
+    def flood_batch(self, n: int) -> None:
+        """`n` flood messages on state keys, cycling through the prepared pool."""
+        pool = self.flood
+        if not pool:
+            return
+        for i in range(n):
+            kind, key, payload = pool[(self._flood_i + i) % len(pool)]
+            self.put(kind, key, payload)
+        self._flood_i += n
 
 
 async def attack(args) -> dict:
@@ -159,21 +175,23 @@ async def attack(args) -> dict:
         k = 0
         next_tick = t0
         flood_sent = 0
-        flood_step_s = 0.01
-        next_flood = t0
+        batch_cap = max(1, int(args.flood_rate * 0.02))  # at most 20 ms of flood between checks
         while time.monotonic() - t0 < args.duration:
             now = time.monotonic()
             if now >= next_tick:
                 attacker.tick(k)
+                attacker.refill_flood(stream)
                 k += 1
                 next_tick += TICK_S
-            if args.flood_rate > 0 and now >= next_flood:
+            if args.flood_rate > 0:
                 due = int((now - t0) * args.flood_rate) - flood_sent
                 if due > 0:
-                    attacker.flood_batch(due, stream)
-                    flood_sent += due
-                next_flood = now + flood_step_s
-            await asyncio.sleep(max(0.0, min(next_tick, next_flood) - time.monotonic()))
+                    n = min(due, batch_cap)
+                    attacker.flood_batch(n)
+                    flood_sent += n
+                await asyncio.sleep(0.0 if due > batch_cap else 0.005)
+            else:
+                await asyncio.sleep(max(0.0, next_tick - time.monotonic()))
         span = time.monotonic() - t0
         return {
             "swarm": args.swarm, "start_unix_s": t0_unix, "end_unix_s": time.time(),
