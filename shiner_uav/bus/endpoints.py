@@ -67,6 +67,14 @@ class DroneEndpoint:
                                          "duplicates": 0, "not_for_us": 0, "superseded": 0}
         bus.listen(channel_wildcard(swarm, CMD), self._on_command)
 
+    @property
+    def authenticated(self) -> bool:
+        """Whether commands reaching `on_command` were verified against the operator key
+        (False on an insecure bus: then anyone on the network can send them)."""
+        from shiner_uav.bus.secure_bus import SecureBus
+
+        return isinstance(self.bus, SecureBus)
+
     def publish_status(self, status: StatusMessage) -> None:
         """Put this drone's 1 Hz status."""
         if status.sysid != self.sysid:
@@ -218,6 +226,12 @@ class GroundStation:
 
     def on_status(self, callback: Callable[[StatusMessage], None]) -> None:
         self._status_callbacks.append(callback)
+
+    def clock_offsets(self) -> dict[int, float]:
+        """Each drone's clock minus this station's (seconds, from its latest status's send
+        time against the receive time; includes the network latency)."""
+        now_mono, now_unix = self._now_s(), self._unix_s()
+        return {s: st.sent_time_s - (now_unix - (now_mono - rx)) for s, (st, rx) in self.statuses.items()}
 
     def _on_ack(self, key: str, payload: bytes) -> None:
         try:

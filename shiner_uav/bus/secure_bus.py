@@ -90,5 +90,9 @@ class SecureBus:
         for callback in list(self._listeners[expr]):
             callback(key, body)
 
+    def set_roster(self, roster) -> None:
+        """Verify against a new roster from now on (after `keys add` / `keys revoke`)."""
+        self.verifier.set_roster(roster)
+
     def close(self) -> None:
         self.inner.close()

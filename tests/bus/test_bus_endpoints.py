@@ -111,6 +111,9 @@ def test_statuses_and_states_reach_the_ground_station_with_offset_clocks():
     assert w.ground.statuses[2][0].battery_pct == 78
     offsets = w.ground.bus.verifier.clocks.offsets(w.clock.now(), UNIX0 + w.clock.now())
     assert offsets[1] == pytest.approx(5.0, abs=1e-3) and offsets[2] == pytest.approx(-5.0, abs=1e-3)
+    from_status = w.ground.clock_offsets()
+    assert from_status[1] == pytest.approx(5.0, abs=1e-3) and from_status[3] == pytest.approx(0.0, abs=1e-3)
+    assert w.drones[1].authenticated
     with pytest.raises(ValueError, match="sysid"):
         w.drones[1].publish_status(make_status(2, 0, UNIX0, "x", FlightState.GROUND))
 
