@@ -124,13 +124,26 @@ class NeighbourTable:
                 self.counters["out_of_sequence"] += 1
                 return False
         verdict = self.clocks.check(key_sysid, msg.sent_time_s, now_s)
-        if verdict is not None:
+        if verdict is not None and not self._clock_stepped(previous, msg, now_s):
             self.counters[verdict] += 1
             return False
+        if verdict is not None:
+            self.clocks.forget(key_sysid)  # the sender's clock was stepped: follow it
         self.clocks.accept(key_sysid, msg.sent_time_s, now_s, now_unix_s)
         self._entries[key_sysid] = (msg, float(now_s))
         self.counters["accepted"] += 1
         return True
+
+    def _clock_stepped(self, previous: tuple[StateMessage, float] | None, msg: StateMessage, now_s: float) -> bool:
+        """A send time out of the window on the very next message of a sender heard moments
+        ago is its clock being stepped (NTP, GPS time), not a message held back."""
+        if previous is None:
+            return False
+        last, received_s = previous
+        if msg.seq == last.seq + 1 and now_s - received_s <= self.staleness_s / 2:
+            self.clocks.counters["clock_step"] += 1
+            return True
+        return False
 
     @property
     def clock_counters(self) -> dict[str, int]:

@@ -70,13 +70,19 @@ def _unix_us() -> int:
     return time.time_ns() // 1000
 
 
+def _mono_us() -> int:
+    return time.monotonic_ns() // 1000
+
+
 class Signer:
     """Signs payloads for one identity (a sysid, or "operator") with strictly increasing stamps.
 
-    The stamp is the signer's unix clock in microseconds, shifted forward once at start so
-    that it is above `floor_us` (the last persisted stamp plus a margin), and never less than
-    the previous stamp + 1. `persist(stamp_us)` is called at most every `persist_every_s` of
-    stamp time, so the floor survives a restart.
+    The stamp clock is the unix clock in microseconds read once at start (raised to
+    `floor_us`, the last persisted stamp plus a margin, if that is later), then advanced by the
+    monotonic clock: a step of the unix clock while running (NTP, GPS time arriving) neither
+    stops the stamps nor makes them jump. Each stamp is at least the previous one + 1.
+    `persist(stamp_us)` is called at most every `persist_every_s` of stamp time, so the floor
+    survives a restart.
     """
 
     def __init__(
@@ -85,6 +91,7 @@ class Signer:
         private_key: Ed25519PrivateKey,
         *,
         unix_us: Callable[[], int] = _unix_us,
+        mono_us: Callable[[], int] | None = None,
         floor_us: int = 0,
         persist: Callable[[int], None] | None = None,
         persist_every_s: float = 10.0,
@@ -92,9 +99,11 @@ class Signer:
         self.identity = identity
         self._key = private_key
         self.public_key = private_key.public_key()
-        self._unix_us = unix_us
-        now = unix_us()
-        self.shift_us = max(0, int(floor_us) - now)
+        # with an injected unix clock and no monotonic one, the unix clock drives both (tests)
+        self._mono_us = mono_us or (unix_us if unix_us is not _unix_us else _mono_us)
+        start_unix = unix_us()
+        self.shift_us = max(0, int(floor_us) - start_unix)
+        self._origin_us = start_unix + self.shift_us - self._mono_us()
         self.last_stamp_us = 0
         self._persist = persist
         self._persist_every_us = int(persist_every_s * 1e6)
@@ -103,7 +112,7 @@ class Signer:
 
     def next_stamp(self) -> int:
         """The next stamp (microseconds), strictly above the previous one."""
-        stamp = max(self.last_stamp_us + 1, self._unix_us() + self.shift_us)
+        stamp = max(self.last_stamp_us + 1, self._origin_us + self._mono_us())
         self.last_stamp_us = stamp
         if self._persist is not None and stamp - self._persisted_us >= self._persist_every_us:
             self._persisted_us = stamp

@@ -237,6 +237,7 @@ class Keyring:
     def add(self, identity: int | str, public_key: bytes | None = None, *, replace: bool = False) -> bytes:
         """Add (or with `replace`, replace) an identity: a new key pair here, or only the
         given `public_key` (a key generated on the drone). Returns the public key."""
+        self._full_only("add identities")
         roster = self.roster()
         entry = roster.entry(identity)
         if entry is not None and not entry.revoked and not replace:
@@ -255,11 +256,17 @@ class Keyring:
 
     def revoke(self, identity: int | str) -> None:
         """Revoke an identity in the roster and delete its secret key here."""
+        self._full_only("revoke identities")
         try:
             self.save_roster(self.roster().revoked(identity))
         except RosterError as exc:
             raise KeyringError(str(exc)) from None
         self.secret_path(f"{identity_name(identity)}.key").unlink(missing_ok=True)
+
+    def _full_only(self, what: str) -> None:
+        if self.kind != "swarm":
+            raise KeyringError(f"{self.path} is a {self.kind} bundle: {what} in the operator's full keyring, "
+                               "then copy its roster.toml here")
 
     # ------------------------------------------------------------------ signing stamps
 

@@ -101,3 +101,18 @@ def test_the_table_refuses_a_held_back_state_as_late():
         assert table.offer("shiner/t/state/2", _state(2, k, UNIX0 + 0.2 * k), 0.2 * k, UNIX0 + 0.2 * k)
     assert not table.offer("shiner/t/state/2", _state(2, 10, UNIX0 + 0.9), 2.5, UNIX0 + 2.5)
     assert table.counters["late"] == 1
+
+
+def test_a_neighbour_whose_clock_steps_back_mid_flight_is_still_heard():
+    """Issue 9: a clock step backwards must not stop anything."""
+    table = NeighbourTable(own_sysid=1, staleness_s=2.0)
+    step = 0.0
+    for k in range(30):
+        mono = 10.0 + 0.2 * k
+        if k == 15:
+            step = -60.0  # the sender's NTP steps its clock back a minute
+        assert table.offer("shiner/t/state/2", _state(2, k, UNIX0 + mono + step), mono, UNIX0 + mono), k
+    assert table.clock_counters["clock_step"] == 1 and table.counters["late"] == 0
+    # but a held-back message (not the next seq) is still late
+    assert not table.offer("shiner/t/state/2", _state(2, 40, UNIX0 + 15.0 - 60.0 - 5.0), 16.2, UNIX0 + 16.2)
+    assert table.counters["late"] == 1

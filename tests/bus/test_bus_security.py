@@ -218,3 +218,17 @@ def test_decimation_skips_recently_verified_keys_but_never_after_a_forgery(world
     assert check(v, clock, key, envelope.head(s2.last_stamp_us + 5) + body(2) + b"\x00" * 64) == "bad_signature"
     clock.advance(0.01)
     assert check(v, clock, key, s2.sign(key, body(2, 99))) == body(2, 99)
+
+
+def test_a_unix_clock_step_while_running_neither_stops_nor_jumps_the_stamps():
+    unix, mono = [UNIX0], [1000.0]
+    s = Signer(2, Ed25519PrivateKey.generate(), unix_us=lambda: int(unix[0] * 1e6),
+               mono_us=lambda: int(mono[0] * 1e6))
+    first = s.next_stamp()
+    mono[0] += 1.0
+    unix[0] -= 60.0  # NTP steps the clock back a minute
+    second = s.next_stamp()
+    assert second - first == pytest.approx(1_000_000, abs=2)
+    mono[0] += 1.0
+    unix[0] += 3600.0  # and forward an hour
+    assert s.next_stamp() - second == pytest.approx(1_000_000, abs=2)

@@ -81,6 +81,8 @@ def test_a_drone_bundle_has_only_its_own_secrets(tmp_path):
     assert sec.secure and sec.signer.identity == 2
     with pytest.raises(KeyringError, match="not found"):
         reopened.secret_key(1)
+    with pytest.raises(KeyringError, match="drone bundle"):
+        reopened.add(5)
     ground = ring.export_bundle("operator", tmp_path / "ground")
     assert sorted(p.name for p in (ground.path / "secrets").iterdir()) == ["operator.key"]
 
