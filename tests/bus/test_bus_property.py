@@ -72,7 +72,7 @@ def test_random_bytes_raise_only_wire_errors(payload):
     only_wire_errors(payload)
 
 
-@SETTINGS
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(any_value)
 def test_random_msgpack_values_raise_only_wire_errors(value):
     only_wire_errors(msgspec.msgpack.encode(value))
