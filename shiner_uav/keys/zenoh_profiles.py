@@ -153,6 +153,9 @@ def write_profiles(
     if roster.operator is not None and not roster.operator.revoked:
         identities.append(OPERATOR)
     ensure_certificates(ring, identities, renew=renew)
+    for sysid, entry in roster.drones.items():  # a revoked identity keeps no profile here
+        if entry.revoked:
+            (ring.path / "zenoh" / f"{identity_name(sysid)}.json5").unlink(missing_ok=True)
     out = []
     for identity in identities:
         text = build_profile(ring.swarm, identity, roster, listen=listen, connect=connect, multicast=multicast)

@@ -62,6 +62,10 @@ def test_generated_acl_names_each_identity_and_its_keys(tmp_path):
     assert len(paths) == 3
     for p in paths:  # every profile parses as a zenoh config, with its files resolved
         load_zenoh_config(p)
+    ring.revoke(2)
+    assert len(write_profiles(ring, multicast=False)) == 2
+    assert not (ring.path / "zenoh" / "drone-2.json5").exists()
+    assert "shiner-acl-2" not in (ring.path / "zenoh" / "drone-1.json5").read_text()
     with pytest.raises(Exception, match="only tls"):
         build_profile("acl", 1, ring.roster(), listen=["tcp/0.0.0.0:7447"])
 
