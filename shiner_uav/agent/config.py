@@ -118,19 +118,82 @@ class LimitsConfig(_Config):
 
 
 class LayerConfig(_Config):
-    """Altitude layer: target height above home = base_m + spacing_m * sysid (vertical separation)."""
+    """Altitude layers: `count` layers `spacing_m` apart from `base_m` (metres above home);
+    vehicle `sysid` flies in layer (sysid - 1) % count. count = 0: one layer per sysid.
+
+    Vehicles sharing a layer are kept apart horizontally by the rule's repulsion (rule.spacing_m);
+    the layers themselves must be further apart than two barometers can disagree (real baro
+    altitude drifts by ~1.5 m on the ground, so 1-2 m between layers is no separation)."""
 
     base_m: float = 10.0
-    spacing_m: float = 2.0
+    spacing_m: float = 5.0
+    count: int = 4
     tolerance_m: float = 0.7
 
     def __post_init__(self) -> None:
         require_positive(self, "base_m", "tolerance_m")
         require_non_negative(self, "spacing_m")
+        if self.count < 0:
+            raise ValueError(f"`count` must be >= 0 (0: one layer per sysid), got {self.count}")
+
+    def index(self, sysid: int) -> int:
+        """The layer (0-based) of vehicle `sysid`."""
+        return (sysid - 1) % self.count if self.count > 0 else sysid - 1
 
     def altitude_m(self, sysid: int) -> float:
         """Target relative altitude (m above home) of vehicle `sysid`."""
-        return self.base_m + self.spacing_m * sysid
+        return self.base_m + self.spacing_m * self.index(sysid)
+
+    def highest_m(self, sysids: int = 255) -> float:
+        """The highest layer used by sysids 1..sysids."""
+        layers = min(self.count, sysids) if self.count > 0 else sysids
+        return self.base_m + self.spacing_m * (layers - 1)
+
+
+BARO_DRIFT_M = 1.5
+"""How far a real barometer's altitude drifts on the ground before take-off (ArduCopter 4.5 SITL,
+shared/notes/autopilot-protocol.md): two vehicles can disagree by twice this."""
+
+
+class HardLimitsConfig(_Config):
+    """Checked before taking control: refuse to fly farther than max_distance_m from the reference
+    point, a layer above ceiling_m (m above home), or a vehicle outside the fence."""
+
+    max_distance_m: float = 1000.0
+    ceiling_m: float = 120.0
+
+    def __post_init__(self) -> None:
+        require_positive(self, "max_distance_m", "ceiling_m")
+
+
+class HealthConfig(_Config):
+    """What a healthy vehicle reports: a 3D fix with at least min_satellites (when reported), an
+    EKF with an absolute horizontal position, pre-arm checks passing; reports older than
+    status_stale_s (GPS_RAW_INT, SYS_STATUS, EKF_STATUS_REPORT / ESTIMATOR_STATUS) are not trusted."""
+
+    min_satellites: int = 6
+    status_stale_s: float = 3.0
+
+    def __post_init__(self) -> None:
+        require_positive(self, "status_stale_s")
+        if self.min_satellites < 0:
+            raise ValueError(f"`min_satellites` must be >= 0, got {self.min_satellites}")
+
+
+class RunConfig(_Config):
+    """How long a flight swarms when the command line gives neither --steps nor --duration."""
+
+    duration_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        require_positive(self, "duration_s")
+
+
+class LinkConfig(_Config):
+    """The MAVLink link: `signing_key` is a file with a MAVLink 2 signing key (64 hex digits,
+    32 raw bytes or a passphrase); "" = unsigned. Only the pymavlink backend signs."""
+
+    signing_key: str = ""
 
 
 class FenceConfig(_Config):
@@ -181,7 +244,10 @@ class TimeoutsConfig(_Config):
     """Every timeout of the lifecycle, in seconds."""
 
     connect_s: float = 30.0
-    healthy_s: float = 60.0
+    healthy_s: float = 120.0
+    arm_window_s: float = 120.0
+    arm_retry_s: float = 2.0
+    waiting_log_s: float = 5.0
     heartbeat_lost_s: float = 3.0
     heartbeat_giveup_s: float = 60.0
     position_stale_s: float = 1.5
@@ -194,7 +260,7 @@ class TimeoutsConfig(_Config):
 
     def __post_init__(self) -> None:
         require_positive(
-            self, "connect_s", "healthy_s", "heartbeat_lost_s", "heartbeat_giveup_s", "position_stale_s",
+            self, "connect_s", "healthy_s", "arm_window_s", "arm_retry_s", "waiting_log_s", "heartbeat_lost_s", "heartbeat_giveup_s", "position_stale_s",
             "sensor_stale_s", "hold_then_land_s", "takeoff_s", "landing_s", "wait_swarm_s", "retry_s",
         )
 
@@ -224,21 +290,29 @@ class SetpointConfig(_Config):
 
 
 class TelemetryConfig(_Config):
-    """Rate (Hz) at which the agent asks the autopilot for its streams."""
+    """Rates (Hz) the agent asks the autopilot for: position at stream_rate_hz; GPS, SYS_STATUS,
+    EKF report, SYSTEM_TIME, battery and landed state at status_rate_hz."""
 
     stream_rate_hz: float = 10.0
+    status_rate_hz: float = 2.0
 
     def __post_init__(self) -> None:
-        require_positive(self, "stream_rate_hz")
+        require_positive(self, "stream_rate_hz", "status_rate_hz")
+        for name in ("stream_rate_hz", "status_rate_hz"):
+            if getattr(self, name) > 1000.0:
+                raise ValueError(f"`{name}` must be <= 1000, got {getattr(self, name)}")
 
 
 class AgentConfig(_Config):
     """Everything one agent needs besides its command-line identity."""
 
-    reference: ReferenceConfig
     rule: RuleConfig
+    reference: ReferenceConfig | None = None  # None: from the operator's go (or, with --go now, own home)
+    run: RunConfig = RunConfig()
     sensor: SensorConfig = SensorConfig()
     limits: LimitsConfig = LimitsConfig()
+    hard_limits: HardLimitsConfig = HardLimitsConfig()
+    health: HealthConfig = HealthConfig()
     layer: LayerConfig = LayerConfig()
     fence: FenceConfig = FenceConfig()
     bus: BusConfig = BusConfig()
@@ -246,6 +320,7 @@ class AgentConfig(_Config):
     failsafe: FailsafeConfig = FailsafeConfig()
     setpoint: SetpointConfig = SetpointConfig()
     telemetry: TelemetryConfig = TelemetryConfig()
+    link: LinkConfig = LinkConfig()
 
     def __post_init__(self) -> None:
         if self.rule.dt_s * self.setpoint.resend_hz < 1.0:

@@ -6,6 +6,10 @@ re-sends the current setpoint (so GUID_TIMEOUT / COM_OF_LOSS_T never fire while
 healthy; nothing is sent while the lifecycle says "none") and publishes its own state
 on the bus at publish_rate_hz (and right before each step, so a swarm stepping together
 uses each other's positions at the step time).
+
+Time: staleness and steps run on the monotonic clock; bus stamps use the swarm time (the
+companion's unix clock corrected to the autopilot's GPS time, clocks.py). The operator's
+commands come in through `operator_command`, which returns what to acknowledge.
 """
 
 from __future__ import annotations
@@ -14,10 +18,12 @@ import asyncio
 import dataclasses
 import math
 import time
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 
+from shiner_uav.agent.clocks import ClockOffset
 from shiner_uav.agent.config import AgentConfig
 from shiner_uav.agent.controller import BrightnessMap, Fence, layer_vertical_mps, own_ned_m, step_setpoint
 from shiner_uav.agent.lifecycle import Command, Exit, Lifecycle, Log, Phase, Step, Tick
@@ -25,14 +31,25 @@ from shiner_uav.agent.record import FlightRecorder
 from shiner_uav.agent.sensor import LocalSensor
 from shiner_uav.bus.base import Bus, BusError
 from shiner_uav.bus.neighbours import NeighbourTable
-from shiner_uav.bus.wire import WIRE_VERSION, FlightState, StateMessage, encode_state
+from shiner_uav.bus.wire import WIRE_VERSION, FlightState, StateMessage, encode_state, sysid_from_key
 from shiner_uav.clock import Clock
+from shiner_uav.core.geodesy import GeoPoint
 from shiner_uav.core.randomness import agent_rng
 from shiner_uav.core.rule import draw_noise
 from shiner_uav.link.base import LinkError, VehicleLink, VehicleState
 
 Emit = Callable[[dict[str, Any]], None]
 _READY_STATES = frozenset({FlightState.READY, FlightState.SWARMING})
+_CLOCK_OFFSET_LOG_S = 1.0  # a companion clock further off GPS time than this is logged
+
+
+@dataclass(frozen=True)
+class OperatorAck:
+    """What to acknowledge for an operator's command: accepted, a one-line detail, the phase after it."""
+
+    accepted: bool
+    detail: str
+    phase: str
 
 
 class AgentRunner:
@@ -55,6 +72,8 @@ class AgentRunner:
         recorder: FlightRecorder | None = None,
         unix_time: Callable[[], float] = time.time,
         local_sensor: LocalSensor | None = None,
+        go_now: bool = False,
+        rx_loss: float = 0.0,
     ) -> None:
         self.cfg = cfg
         self.sysid = sysid
@@ -68,18 +87,28 @@ class AgentRunner:
         self.local_sensor = local_sensor
         self.params = cfg.rule.params()
         self.dt_s = cfg.rule.dt_s
-        self.ref = cfg.reference
         self.brightness_of = BrightnessMap(cfg.sensor)
         self.fence = Fence(cfg.fence)
         self.rng = agent_rng(seed, sysid)
         self.table = NeighbourTable(sysid, cfg.bus.staleness_s)
+        if steps is None and duration_s is None:
+            duration_s = cfg.run.duration_s  # the configured default run length
         self.lifecycle = Lifecycle(cfg, sysid, steps=steps, duration_s=duration_s, no_arm=no_arm,
-                                   wait_swarm=wait_swarm)
+                                   wait_swarm=wait_swarm, go_now=go_now)
+        self.clock_offset = ClockOffset()
+        self._offset_rx_s: float | None = None
+        self._offset_logged = False
+        self._statustext_s: float | None = None
+        if not 0.0 <= rx_loss <= 1.0:
+            raise ValueError(f"rx_loss must be within [0, 1], got {rx_loss}")
+        self.rx_loss = rx_loss
+        self._rx_rng = np.random.default_rng([seed, sysid, 0x5EED])  # never the rule's noise stream
+        self._ready_first_s: dict[int, float] = {}
         self.steps = steps
         self.resend_period_s = 1.0 / cfg.setpoint.resend_hz
         self.publish_period_s = 1.0 / cfg.bus.publish_rate_hz
         self.counters: dict[str, int] = {"setpoints": 0, "published": 0, "publish_errors": 0, "steps": 0,
-                                         "deadline_misses": 0}
+                                         "deadline_misses": 0, "rx_dropped": 0}
         self.rule_v_ne = np.zeros(2)
         self.last_sent: tuple[float, float, float] | None = None
         self._seq = 0
@@ -94,7 +123,91 @@ class AgentRunner:
     # ------------------------------------------------------------------ inputs
 
     def _on_payload(self, key: str, payload: bytes) -> None:
-        self.table.offer(key, payload, self.clock.now(), self.unix_time())
+        if self.rx_loss > 0.0 and self._rx_rng.random() < self.rx_loss:  # --fault-bus-rx-loss
+            self.counters["rx_dropped"] += 1
+            return
+        now = self.clock.now()
+        if self.table.offer(key, payload, now, self.swarm_unix()):
+            sysid = sysid_from_key(key)
+            latest = self.table.latest(sysid)
+            if latest is not None:
+                self._note_ready(sysid, latest[0].flight_state in _READY_STATES, now)
+
+    def _note_ready(self, sysid: int, ready: bool, now_s: float) -> None:
+        """Remember when each vehicle (self included) first published READY / SWARMING."""
+        if not ready:
+            self._ready_first_s.pop(sysid, None)
+        else:
+            self._ready_first_s.setdefault(sysid, now_s)
+
+    def _ready_since_s(self, now_s: float) -> float | None:
+        """When the wait_swarm-th vehicle of those ready now first published READY (None: too few)."""
+        ready = {n.sysid for n in self.table.fresh(now_s) if n.flight_state in _READY_STATES}
+        times = sorted([t for sysid, t in self._ready_first_s.items() if sysid in ready]
+                       + [self._ready_first_s.get(self.sysid, now_s)])  # own READY goes out now
+        n = self.lifecycle.wait_swarm
+        return times[n - 1] if len(times) >= n else None
+
+    @property
+    def ref(self) -> GeoPoint | None:
+        """The swarm frame's reference point (config, the operator's go, or own home)."""
+        return self.lifecycle.reference
+
+    def swarm_unix(self) -> float:
+        """Unix time of the swarm: the companion's clock corrected to the autopilot's GPS time."""
+        return self.clock_offset.swarm_unix(self.unix_time())
+
+    def _track_clock(self, state: VehicleState) -> None:
+        """Feed each new SYSTEM_TIME to the offset estimate; log a large offset once."""
+        rx = state.system_time_rx_s
+        if rx is None or state.system_time_unix_s is None or rx == self._offset_rx_s:
+            return
+        self._offset_rx_s = rx
+        local_at_rx = self.unix_time() - (self.clock.now() - rx)
+        self.clock_offset.offer(state.system_time_unix_s, local_at_rx)
+        offset = self.clock_offset.offset_s
+        if offset is not None and abs(offset) > _CLOCK_OFFSET_LOG_S and not self._offset_logged:
+            self._offset_logged = True
+            self._log({"event": "info", "message": f"the companion clock is {-offset:+.1f} s off the autopilot's "
+                       "GPS time: bus stamps and the step grid use GPS time", "clock_offset_s": offset})
+
+    def _track_statustext(self, state: VehicleState) -> None:
+        if state.statustext_time_s is not None and state.statustext_time_s != self._statustext_s:
+            self._statustext_s = state.statustext_time_s
+            self._log({"event": "autopilot", "text": state.statustext})
+
+    def operator_command(self, kind: str, *, reference: GeoPoint | None = None,
+                         targets: Any = None) -> OperatorAck | None:
+        """An operator's command (go | hold | resume | land | rtl) for this agent, received now.
+
+        Returns what to acknowledge, or None when the command is not addressed to this sysid
+        (no acknowledgement). Actions run on the loop; a hold's zero setpoint goes out at once."""
+        if targets is not None and self.sysid not in targets:
+            return None
+        accepted, detail, actions = self.lifecycle.operator(kind, self.clock.now(), reference, targets)
+        task = asyncio.ensure_future(self._handle(actions))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+        self._next_send_s = self.clock.now()
+        return OperatorAck(accepted, detail, self.lifecycle.phase.value)
+
+    def status(self) -> dict[str, Any]:
+        """A snapshot for `swarm status`: phase, position, battery, neighbours, failsafes, clock."""
+        state = self.vehicle_state()
+        now = self.clock.now()
+        own = self._own_ned(state)
+        lc = self.lifecycle
+        hb = state.heartbeat_time_s
+        return {
+            "sysid": self.sysid, "phase": lc.phase.value, "flight_state": lc.flight_state.name,
+            "lat_deg": state.lat_deg, "lon_deg": state.lon_deg, "relative_alt_m": state.relative_alt_m,
+            "north_m": own[0] if own else None, "east_m": own[1] if own else None,
+            "battery_pct": state.battery_remaining_pct, "neighbours": self.table.count_fresh(now),
+            "autopilot_heard_s": None if hb is None else now - hb,
+            "failsafe": lc._failsafe_kind if lc.phase is Phase.FAILSAFE else "", "holding_for": lc.holding_for,
+            "waiting_for": list(lc.waiting_for), "clock_offset_s": self.clock_offset.offset_s,
+            "reference_source": lc.reference_source, "steps": lc.steps_done,
+        }
 
     def request_stop(self, signame: str = "SIGTERM") -> None:
         """Called from a signal handler: handled at the next tick."""
@@ -153,8 +266,10 @@ class AgentRunner:
             await self._handle(self.lifecycle.signal(self.clock.now(), self._signals.pop(0)))
         now = self.clock.now()
         state = self.vehicle_state()
+        self._track_clock(state)
+        self._track_statustext(state)
         ready = 1 + self.table.count_fresh(now, _READY_STATES)
-        actions = self.lifecycle.tick(Tick(now, self.unix_time(), state, ready))
+        actions = self.lifecycle.tick(Tick(now, self.swarm_unix(), state, ready, self._ready_since_s(now)))
         await self._handle(actions)
         if self._exit is not None:
             return
@@ -190,12 +305,13 @@ class AgentRunner:
     async def _run_command(self, cmd: Command) -> None:
         error: str | None = None
         try:
+            rates = (self.cfg.telemetry.stream_rate_hz, self.cfg.telemetry.status_rate_hz)
             if cmd.name == "connect":
                 await self.link.open()
                 await self.link.wait_heartbeat(self.cfg.timeouts.connect_s)
-                await self.link.request_streams(self.cfg.telemetry.stream_rate_hz)
-            elif cmd.name == "reconnect":
-                await self.link.request_streams(self.cfg.telemetry.stream_rate_hz)
+                await self.link.request_streams(*rates)
+            elif cmd.name in ("reconnect", "request_streams"):
+                await self.link.request_streams(*rates)
             elif cmd.name == "take_control":
                 await self.link.take_control()
             elif cmd.name == "arm":
@@ -219,9 +335,12 @@ class AgentRunner:
     # ------------------------------------------------------------------ outputs
 
     def _own_ned(self, state: VehicleState) -> tuple[float, float, float] | None:
-        if not all(map(math.isfinite, (state.lat_deg, state.lon_deg, state.alt_amsl_m))):
+        ref = self.ref
+        if ref is None or not all(map(math.isfinite, (state.lat_deg, state.lon_deg, state.alt_amsl_m))):
             return None
-        return own_ned_m(state.lat_deg, state.lon_deg, state.alt_amsl_m, self.ref)
+        if abs(state.lat_deg) < 1e-7 and abs(state.lon_deg) < 1e-7:
+            return None  # lat = lon = 0: the autopilot has no position yet
+        return own_ned_m(state.lat_deg, state.lon_deg, state.alt_amsl_m, ref)
 
     def _vertical(self, state: VehicleState) -> float:
         if not math.isfinite(state.relative_alt_m):
@@ -247,10 +366,11 @@ class AgentRunner:
         if own is None:
             return
         sensor = state.sensor_value if state.sensor_value is not None and math.isfinite(state.sensor_value) else None
-        msg = StateMessage(WIRE_VERSION, self.sysid, self._seq, self.unix_time(), own[0], own[1], own[2],
+        msg = StateMessage(WIRE_VERSION, self.sysid, self._seq, self.swarm_unix(), own[0], own[1], own[2],
                            state.vn_mps, state.ve_mps, state.vd_mps, sensor, self.lifecycle.flight_state)
         try:
             self.bus.publish(encode_state(msg))
+            self._note_ready(self.sysid, msg.flight_state in _READY_STATES, self.clock.now())
             self._seq += 1
             self.counters["published"] += 1
         except BusError:
@@ -294,7 +414,7 @@ class AgentRunner:
                    "neighbour_age_s": ages, "compute_s": compute_s, "deadline_miss": miss})
         if self.recorder is not None:
             self.recorder.step({
-                "k": step.k, "t_s": now, "unix_s": self.unix_time(),
+                "k": step.k, "t_s": now, "unix_s": self.swarm_unix(),
                 "own": {"north_m": own[0], "east_m": own[1], "down_m": own[2], "lat_deg": state.lat_deg,
                         "lon_deg": state.lon_deg, "alt_amsl_m": state.alt_amsl_m,
                         "relative_alt_m": state.relative_alt_m, "vn_mps": state.vn_mps, "ve_mps": state.ve_mps,

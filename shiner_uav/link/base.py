@@ -63,6 +63,18 @@ class VehicleState:
     armed: bool = False
     in_air: bool | None = None  # from EXTENDED_SYS_STATE.landed_state; None until heard
     gps_fix_type: int = 0
+    gps_satellites: int | None = None  # GPS_RAW_INT.satellites_visible; None if unknown (255)
+    gps_time_s: float | None = None  # receipt of the last GPS_RAW_INT
+    ekf_flags: int | None = None  # EKF_STATUS_REPORT (ArduPilot) / ESTIMATOR_STATUS (PX4) flags
+    ekf_time_s: float | None = None
+    prearm_ok: bool | None = None  # SYS_STATUS MAV_SYS_STATUS_PREARM_CHECK health; None if not reported
+    sys_status_time_s: float | None = None
+    statustext: str = ""  # the autopilot's latest STATUSTEXT
+    statustext_time_s: float | None = None
+    arming_text: str = ""  # its latest STATUSTEXT about arming ("PreArm: ...", "Arm: ...", "Arming denied ...")
+    arming_text_time_s: float | None = None
+    system_time_unix_s: float | None = None  # SYSTEM_TIME.time_unix_usec (GPS time); None while 0
+    system_time_rx_s: float | None = None  # receipt of that SYSTEM_TIME
     position_time_s: float | None = None
     lat_deg: float = float("nan")
     lon_deg: float = float("nan")
@@ -89,8 +101,12 @@ class VehicleLink(Protocol):
     async def wait_heartbeat(self, timeout_s: float) -> None:
         """Return once a HEARTBEAT from (sysid, 1) is heard; LinkError after timeout_s."""
 
-    async def request_streams(self, rate_hz: float) -> None:
-        """SET_MESSAGE_INTERVAL for what the agent needs (REQUEST_DATA_STREAM fallback); check position arrives."""
+    async def request_streams(self, rate_hz: float, status_rate_hz: float | None = None) -> None:
+        """SET_MESSAGE_INTERVAL for what the agent needs (REQUEST_DATA_STREAM fallback); check position arrives.
+
+        Position (and a message-kind sensor) at rate_hz; GPS, SYS_STATUS, the estimator's report
+        (EKF_STATUS_REPORT on ArduPilot, ESTIMATOR_STATUS on PX4), SYSTEM_TIME, battery and
+        landed state at status_rate_hz (default rate_hz). STATUSTEXT comes unasked."""
 
     def state(self) -> VehicleState:
         """The latest snapshot (cheap, no I/O)."""
@@ -112,6 +128,25 @@ class VehicleLink(Protocol):
         """SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED, type_mask velocity only (3527)."""
 
     async def close(self) -> None: ...
+
+
+ARMING_TEXT_PREFIXES = ("prearm", "arm:", "arming denied", "preflight fail", "arming:")
+"""STATUSTEXT openings that explain a refused arm (ArduPilot "PreArm:"/"Arm:", PX4 1.14 "Preflight Fail:",
+"Arming denied: ...")."""
+
+
+def is_arming_text(text: str) -> bool:
+    """Whether a STATUSTEXT explains an arming refusal."""
+    low = text.strip().lower()
+    return low.startswith(ARMING_TEXT_PREFIXES) or "arming denied" in low or "prearm" in low
+
+
+def clean_statustext(raw: object) -> str:
+    """STATUSTEXT.text as a printable one-line string (NUL padding and control characters removed)."""
+    if isinstance(raw, (bytes, bytearray)):
+        raw = bytes(raw).decode("utf-8", errors="replace")
+    text = str(raw).split("\x00", 1)[0]
+    return "".join(ch if ch.isprintable() else " " for ch in text).strip()[:120]
 
 
 class LinkResources:

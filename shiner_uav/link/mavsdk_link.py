@@ -34,6 +34,7 @@ from shiner_uav.link import modes
 from shiner_uav.link.waiters import Waiters
 from shiner_uav.link.base import CommandRejected, LinkError, LinkResources, SensorSpec, VehicleState
 from shiner_uav.link.connstr import Endpoint, mavsdk_url, parse_connection
+from shiner_uav.link.telemetry import StreamRequests, apply_health
 
 log = logging.getLogger(__name__)
 
@@ -50,14 +51,8 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_RESULT_ACCEPTED = 0
 TYPE_MASK_VELOCITY = 3527
-# message -> (id, REQUEST_DATA_STREAM group), as in the pymavlink backend
-STREAMS: dict[str, tuple[int, int]] = {
-    "GLOBAL_POSITION_INT": (33, 6),
-    "SYS_STATUS": (1, 2),
-    "GPS_RAW_INT": (24, 2),
-    "EXTENDED_SYS_STATE": (245, 2),
-    "BATTERY_STATUS": (147, 12),
-}
+_HEALTH_MESSAGES = frozenset({"GPS_RAW_INT", "SYS_STATUS", "EKF_STATUS_REPORT", "ESTIMATOR_STATUS", "STATUSTEXT",
+                              "SYSTEM_TIME"})
 
 
 def _mav_result_of(result_name: str) -> int:
@@ -67,7 +62,7 @@ def _mav_result_of(result_name: str) -> int:
             "CONNECTION_ERROR": NO_ACK}.get(result_name, 4)
 
 
-class MavsdkLink(LinkResources):
+class MavsdkLink(StreamRequests, LinkResources):
     """VehicleLink over MAVSDK; same constructor shape as PymavlinkLink."""
 
     def __init__(self, conn_str: str, sysid: int, clock: Clock, sensor: SensorSpec | None = None,
@@ -86,7 +81,9 @@ class MavsdkLink(LinkResources):
         self.sensor = sensor or SensorSpec()
         self._sensor_msg = self.sensor.message.upper() if self.sensor.kind == "message" else ""
         self.tlog_path = Path(tlog_path) if tlog_path else None
-        self.raw = bool(raw_transport) if raw_transport is not None else self.tlog_path is not None
+        # raw: our own transport (a tlog; a serial port, reopened after a hang-up or a USB reboot)
+        self.raw = (bool(raw_transport) if raw_transport is not None
+                    else self.tlog_path is not None or self.endpoint.kind == "serial")
         self.mode_confirm_timeout_s = mode_confirm_timeout_s
         self.stream_timeout_s = stream_timeout_s
         self.command_timeout_s = command_timeout_s
@@ -349,7 +346,10 @@ class MavsdkLink(LinkResources):
             f["mode"] = modes.mode_name(flavour, int(fields.get("custom_mode", 0)))
             f["armed"] = bool(int(fields.get("base_mode", 0)) & 128)
             self._waiters.offer("heartbeat")
-        elif self.sensor.kind == "named_value" and name == "NAMED_VALUE_FLOAT":
+        elif name in _HEALTH_MESSAGES:
+            fields = self._json(m.fields_json)
+            apply_health(self._fields, name, fields.get, now, self.flavour)
+        if self.sensor.kind == "named_value" and name == "NAMED_VALUE_FLOAT":
             fields = self._json(m.fields_json)
             if str(fields.get("name", "")).rstrip("\x00") == self.sensor.name:
                 self._sensor(fields.get("value"), now)
@@ -430,62 +430,27 @@ class MavsdkLink(LinkResources):
             raise LinkError(f"no HEARTBEAT from system {self.sysid} component 1 on {self.endpoint} "
                             f"within {timeout_s:g} s (mavsdk)")
 
-    def _stream_names(self) -> list[str]:
-        names = list(STREAMS)
-        if self._sensor_msg and self._sensor_msg not in names:
-            names.append(self._sensor_msg)
-        return names
-
-    async def request_streams(self, rate_hz: float) -> None:
-        """As PymavlinkLink.request_streams: SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM fallback, check."""
-        self._require_system()
-        if not (0.0 < rate_hz <= 1000.0):
-            raise ValueError(f"rate_hz must be in (0, 1000], got {rate_hz}")
+    def _message_id(self, name: str) -> int:
         from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-        interval_us = 1e6 / rate_hz
-        fallback: set[int] = set()
-        interval_ok = True
-        for name in self._stream_names():
-            if name in STREAMS:
-                msg_id, group = STREAMS[name]
-            else:
-                msg_id = getattr(mavlink2, f"MAVLINK_MSG_ID_{name}", None)
-                if msg_id is None:
-                    raise LinkError(f"unknown MAVLink message {name!r}")
-                group = 0
-            if not interval_ok:
-                fallback.add(group)
-                continue
-            result = await self.command_long(MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval_us))
-            if result == NO_ACK:
-                interval_ok = False
-            if result != MAV_RESULT_ACCEPTED:
-                fallback.add(group)
-        self.stream_method = "REQUEST_DATA_STREAM" if fallback else "SET_MESSAGE_INTERVAL"
-        if fallback:
-            from mavsdk.plugins.mavlink_direct import MavlinkMessage
+        msg_id = getattr(mavlink2, f"MAVLINK_MSG_ID_{name}", None)
+        if msg_id is None:
+            raise LinkError(f"unknown MAVLink message {name!r}")
+        return int(msg_id)
 
-            for group in sorted(fallback):
-                text = json.dumps({"target_system": self.sysid, "target_component": 1, "req_stream_id": group,
-                                   "req_message_rate": max(1, int(round(rate_hz))), "start_stop": 1})
-                self._plugins["direct"].send_message(
-                    MavlinkMessage("REQUEST_DATA_STREAM", self.sysid, OWN_COMPONENT, self.sysid, 1, text))
-        start = self.clock.now()
-        deadline = start + self.stream_timeout_s
-        required = ["GLOBAL_POSITION_INT"] + ([self._sensor_msg] if self._sensor_msg else [])
-        names = self._stream_names()
-        while True:
-            missing = [n for n in names if self.last_seen.get(n, -math.inf) < start - 2.0]
-            if not missing or self.clock.now() >= deadline:
-                break
-            await self.clock.sleep(0.05)
-        self.missing_streams = missing
-        if any(n in missing for n in required):
-            raise LinkError(f"no {', '.join(missing)} from system {self.sysid} within "
-                            f"{self.stream_timeout_s:g} s after requesting streams ({self.stream_method})")
-        if missing:
-            log.warning("system %d does not send %s", self.sysid, ", ".join(missing))
+    async def request_streams(self, rate_hz: float, status_rate_hz: float | None = None) -> None:
+        """As PymavlinkLink.request_streams (ArduPilot streams nothing unasked, MAVSDK asks for
+        nothing): SET_MESSAGE_INTERVAL through MavlinkDirect, REQUEST_DATA_STREAM fallback, check."""
+        self._require_system()
+        await StreamRequests.request_streams(self, rate_hz, status_rate_hz)
+
+    def _request_data_stream(self, group: int, rate_hz: float) -> None:
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        text = json.dumps({"target_system": self.sysid, "target_component": 1, "req_stream_id": group,
+                           "req_message_rate": max(1, int(round(rate_hz))), "start_stop": 1})
+        self._plugins["direct"].send_message(
+            MavlinkMessage("REQUEST_DATA_STREAM", self.sysid, OWN_COMPONENT, self.sysid, 1, text))
 
     def _offboard_setpoints(self) -> bool:
         """Whether setpoints go through MAVSDK Offboard (PX4, or forced) or as raw MavlinkDirect messages."""

@@ -25,6 +25,7 @@ from shiner_uav.link import modes  # noqa: E402
 from shiner_uav.link.waiters import Waiters
 from shiner_uav.link.base import CommandRejected, LinkError, LinkResources, SensorSpec, VehicleState  # noqa: E402
 from shiner_uav.link.connstr import Endpoint, parse_connection  # noqa: E402
+from shiner_uav.link.telemetry import StreamRequests, apply_health  # noqa: E402
 from shiner_uav.link.transport import Transport, make_transport  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -36,16 +37,6 @@ HEARTBEAT_PERIOD_S = 1.0
 MAV_RESULT_ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED
 MAV_RESULT_IN_PROGRESS = mavlink2.MAV_RESULT_IN_PROGRESS
 NO_ACK = -1
-
-# message -> REQUEST_DATA_STREAM group that carries it on ArduPilot (the fallback)
-STREAM_GROUPS: dict[str, int] = {
-    "GLOBAL_POSITION_INT": mavlink2.MAV_DATA_STREAM_POSITION,
-    "SYS_STATUS": mavlink2.MAV_DATA_STREAM_EXTENDED_STATUS,
-    "GPS_RAW_INT": mavlink2.MAV_DATA_STREAM_EXTENDED_STATUS,
-    "EXTENDED_SYS_STATE": mavlink2.MAV_DATA_STREAM_EXTENDED_STATUS,
-    "BATTERY_STATUS": mavlink2.MAV_DATA_STREAM_EXTRA3,
-}
-REQUIRED_STREAMS = ("GLOBAL_POSITION_INT",)
 
 _LANDED_IN_AIR = {
     mavlink2.MAV_LANDED_STATE_ON_GROUND: False,
@@ -88,7 +79,7 @@ class _Sink:
         self.write = write
 
 
-class PymavlinkLink(LinkResources):
+class PymavlinkLink(StreamRequests, LinkResources):
     """One vehicle (autopilot sysid, component 1) over one MAVLink connection.
 
     We speak as (sysid, 191) with a HEARTBEAT type ONBOARD_CONTROLLER at 1 Hz. Messages from other
@@ -141,6 +132,7 @@ class PymavlinkLink(LinkResources):
         self.last_seen: dict[str, float] = {}  # message type -> clock time, from the vehicle
         self.stream_method: str | None = None  # "SET_MESSAGE_INTERVAL" | "REQUEST_DATA_STREAM"
         self.missing_streams: list[str] = []
+        self.streams_requested_s: float | None = None
         self.home_amsl_m: float | None = None
 
     # ---------------------------------------------------------------- state
@@ -289,9 +281,8 @@ class PymavlinkLink(LinkResources):
             f["ve_mps"] = msg.vy * 0.01
             f["vd_mps"] = msg.vz * 0.01
             self.home_amsl_m = (msg.alt - msg.relative_alt) * 1e-3
-        elif mtype == "GPS_RAW_INT":
-            f["gps_fix_type"] = int(msg.fix_type)
         elif mtype == "SYS_STATUS":
+            apply_health(f, mtype, lambda name: getattr(msg, name, None), now, self.flavour)
             if msg.battery_remaining >= 0:
                 f["battery_remaining_pct"] = float(msg.battery_remaining)
             if msg.voltage_battery != 0xFFFF:
@@ -307,6 +298,8 @@ class PymavlinkLink(LinkResources):
             f["in_air"] = _LANDED_IN_AIR.get(msg.landed_state)
         elif mtype == "HOME_POSITION":
             self.home_amsl_m = msg.altitude * 1e-3
+        else:
+            apply_health(f, mtype, lambda name: getattr(msg, name, None), now, self.flavour)
         if self.sensor.kind == "named_value":
             if mtype == "NAMED_VALUE_FLOAT" and msg.name == self.sensor.name:
                 self._sensor(msg.value, now)
@@ -372,59 +365,12 @@ class PymavlinkLink(LinkResources):
             raise LinkError(f"no HEARTBEAT from system {self.sysid} component 1 on {self.endpoint} "
                             f"within {timeout_s:g} s")
 
-    def _stream_names(self) -> list[str]:
-        names = list(STREAM_GROUPS)
-        if self._sensor_msg and self._sensor_msg not in names:
-            names.append(self._sensor_msg)
-        return names
+    def _message_id(self, name: str) -> int:
+        return message_id(name)
 
-    async def request_streams(self, rate_hz: float) -> None:
-        """Ask for GLOBAL_POSITION_INT, SYS_STATUS, GPS_RAW_INT, BATTERY_STATUS, EXTENDED_SYS_STATE
-        (and the sensor's message) at rate_hz with SET_MESSAGE_INTERVAL; where that is rejected or
-        unanswered, REQUEST_DATA_STREAM for the group instead. Then wait up to stream_timeout_s for
-        them: LinkError naming the missing ones if position (or a message-kind sensor) never came."""
-        if not (0.0 < rate_hz <= 1000.0):
-            raise ValueError(f"rate_hz must be in (0, 1000], got {rate_hz}")
-        interval_us = 1e6 / rate_hz
-        fallback_groups: set[int] = set()
-        interval_ok = True
-        for name in self._stream_names():
-            group = STREAM_GROUPS.get(name, mavlink2.MAV_DATA_STREAM_ALL)
-            if not interval_ok:
-                fallback_groups.add(group)
-                continue
-            result = await self.command_long(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
-                                             (message_id(name), interval_us, 0, 0, 0, 0, 0))
-            if result == NO_ACK:
-                interval_ok = False  # the vehicle does not know SET_MESSAGE_INTERVAL: stop asking
-            if result != MAV_RESULT_ACCEPTED:
-                log.info("SET_MESSAGE_INTERVAL %s: %s; falling back to REQUEST_DATA_STREAM",
-                         name, modes.result_name(result))
-                fallback_groups.add(group)
-        self.stream_method = "REQUEST_DATA_STREAM" if fallback_groups else "SET_MESSAGE_INTERVAL"
-        rate = max(1, int(round(rate_hz)))
-        for group in sorted(fallback_groups):
-            self._send(mavlink2.MAVLink_request_data_stream_message(
-                self.sysid, AUTOPILOT_COMPONENT, group, rate, 1))
-        await self._check_streams()
-
-    async def _check_streams(self) -> None:
-        names = self._stream_names()
-        required = list(REQUIRED_STREAMS) + ([self._sensor_msg] if self._sensor_msg else [])
-        start = self.clock.now()
-        deadline = start + self.stream_timeout_s
-        while True:
-            missing = [n for n in names if self.last_seen.get(n, -math.inf) < start - 2.0]
-            if not missing or self.clock.now() >= deadline:
-                break
-            await self.clock.sleep(0.05)
-        self.missing_streams = missing
-        missing_required = [n for n in required if n in missing]
-        if missing_required:
-            raise LinkError(f"no {', '.join(missing)} from system {self.sysid} within "
-                            f"{self.stream_timeout_s:g} s after requesting streams ({self.stream_method})")
-        if missing:
-            log.warning("system %d does not send %s", self.sysid, ", ".join(missing))
+    def _request_data_stream(self, group: int, rate_hz: float) -> None:
+        self._send(mavlink2.MAVLink_request_data_stream_message(
+            self.sysid, AUTOPILOT_COMPONENT, group, max(1, int(round(rate_hz))), 1))
 
     async def set_mode(self, mode: str) -> None:
         """DO_SET_MODE for the flavour's number of the mode, confirmed by a HEARTBEAT showing it."""

@@ -1,4 +1,4 @@
-"""Byte transports on the asyncio loop: UDP (in/out), TCP (client/server) and serial.
+"""Byte transports on the asyncio loop: UDP (in/out), TCP (client/server); serial in serial_transport.
 
 Each calls ``on_data(data: bytes, datagram: bool)`` on the event loop thread as bytes
 arrive (``datagram`` True for UDP, where one datagram holds whole packets) and offers a
@@ -8,7 +8,6 @@ synchronous, non-blocking ``write(data) -> bool`` (False when the bytes were dro
 from __future__ import annotations
 
 import asyncio
-import os
 import socket
 from typing import Callable
 
@@ -166,72 +165,12 @@ class TcpTransport(Transport):
             task.cancel()
 
 
-class SerialTransport(Transport):
-    """A serial device (or pty) in raw mode at the endpoint's baud rate, read with add_reader."""
-
-    def __init__(self, endpoint: Endpoint, on_data: OnData) -> None:
-        self.endpoint = endpoint
-        self._on_data = on_data
-        self._fd: int | None = None
-        self.dropped_writes = 0
-
-    async def open(self) -> None:
-        import termios
-        import tty
-
-        ep = self.endpoint
-        speed = getattr(termios, f"B{ep.baud}", None)
-        if speed is None:
-            raise LinkError(f"baud rate {ep.baud} is not supported on this system (device {ep.device})")
-        try:
-            fd = os.open(ep.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-        except OSError as exc:
-            raise LinkError(f"cannot open serial device {ep.device}: {exc}") from exc
-        try:
-            tty.setraw(fd)
-            attrs = termios.tcgetattr(fd)
-            attrs[4] = attrs[5] = speed
-            attrs[2] |= termios.CLOCAL | termios.CREAD
-            termios.tcsetattr(fd, termios.TCSANOW, attrs)
-        except termios.error as exc:
-            os.close(fd)
-            raise LinkError(f"cannot configure serial device {ep.device}: {exc}") from exc
-        self._fd = fd
-        asyncio.get_running_loop().add_reader(fd, self._readable)
-
-    def _readable(self) -> None:
-        assert self._fd is not None
-        try:
-            data = os.read(self._fd, 4096)
-        except BlockingIOError:
-            return
-        except OSError:
-            data = b""
-        if data:
-            self._on_data(data, False)
-
-    def write(self, data: bytes) -> bool:
-        if self._fd is None:
-            self.dropped_writes += 1
-            return False
-        try:
-            os.write(self._fd, data)
-            return True
-        except (BlockingIOError, OSError):
-            self.dropped_writes += 1
-            return False
-
-    async def close(self) -> None:
-        if self._fd is not None:
-            asyncio.get_running_loop().remove_reader(self._fd)
-            os.close(self._fd)
-            self._fd = None
-
-
 def make_transport(endpoint: Endpoint, on_data: OnData) -> Transport:
     """The transport for an endpoint kind."""
     if endpoint.kind in ("udpin", "udpout"):
         return UdpTransport(endpoint, on_data)
     if endpoint.kind in ("tcp", "tcpin"):
         return TcpTransport(endpoint, on_data)
+    from shiner_uav.link.serial_transport import SerialTransport
+
     return SerialTransport(endpoint, on_data)

@@ -14,16 +14,25 @@ from shiner_uav.agent.runner import AgentRunner
 from shiner_uav.bus.memory import MemoryBus, MemoryNetwork
 from shiner_uav.clock import FakeClock
 from shiner_uav.config import config_dir
+from shiner_uav.core.geodesy import GeoPoint
 
 from .fakes import FakeLink, drive, unix_of
 
 
-def base_config(**overrides: dict[str, Any]) -> AgentConfig:
-    """configs/agent.toml with some tables' keys replaced: base_config(rule={"dt_s": 0.5})."""
+REFERENCE = GeoPoint(lat_deg=47.397742, lon_deg=8.545594, alt_m=488.0)
+"""The tests' reference point (the shipped agent.toml has none)."""
+
+
+def base_config(reference: GeoPoint | None = REFERENCE, **overrides: dict[str, Any]) -> AgentConfig:
+    """configs/agent.toml with some tables' keys replaced: base_config(rule={"dt_s": 0.5}), and
+    the tests' reference point (reference=None: none, as shipped)."""
     cfg = load_agent_config(config_dir() / "agent.toml")
     table = msgspec.to_builtins(cfg)
+    table.pop("reference", None)
+    if reference is not None:
+        table["reference"] = msgspec.to_builtins(reference)
     for section, values in overrides.items():
-        table[section].update(values)
+        table.setdefault(section, {}).update(values)
     return agent_config_from_dict(table, "test config")
 
 
@@ -39,17 +48,18 @@ class Harness:
 
     def add(self, sysid: int, *, start_ned=(0.0, 0.0, 0.0), steps: int | None = 5, duration_s=None,
             seed: int = 1, swarm: str = "test", cfg: AgentConfig | None = None, recorder=None,
-            no_arm: bool | None = None, wait_swarm: int = 1, **link_kw: Any) -> AgentRunner:
+            no_arm: bool | None = None, wait_swarm: int = 1, go_now: bool = True, unix_offset_s: float = 0.0,
+            rx_loss: float = 0.0, **link_kw: Any) -> AgentRunner:
         cfg = cfg or self.cfg
-        link = FakeLink(self.clock, cfg.reference, start_ned=start_ned, **link_kw)
+        link = FakeLink(self.clock, cfg.reference or REFERENCE, start_ned=start_ned, **link_kw)
         bus = MemoryBus(self.network, swarm, sysid)
         events: list[dict] = []
         if no_arm is None:
             no_arm = bool(link_kw.get("armed", False))
         runner = AgentRunner(cfg, sysid, link, bus, self.clock, seed=seed, steps=steps, duration_s=duration_s,
                              emit=lambda e, ev=events: ev.append({"t": self.clock.now(), **e}),
-                             unix_time=unix_of(self.clock), recorder=recorder, no_arm=no_arm,
-                             wait_swarm=wait_swarm)
+                             unix_time=unix_of(self.clock, unix_offset_s), recorder=recorder, no_arm=no_arm,
+                             wait_swarm=wait_swarm, go_now=go_now, rx_loss=rx_loss)
         self.links[sysid], self.runners[sysid], self.events[sysid] = link, runner, events
         return runner
 

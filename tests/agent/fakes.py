@@ -1,5 +1,14 @@
 """Test doubles for the agent: a fake vehicle link that integrates commanded velocity exactly,
-and a driver that moves a FakeClock while letting every task run."""
+and a driver that moves a FakeClock while letting every task run.
+
+FakeLink(boot_scale=1.0) behaves like ArduCopter 4.5.5 from a cold boot (the measured timeline
+in shared/notes/autopilot-protocol.md, on the fake clock, times the scale): GLOBAL_POSITION_INT
+at lat = lon = 0 until the EKF origin (19 s), GPS fix 0 until 9 s, EKF flags 0x0400 / 0x00a7 /
+0x033f at 2.5 / 5 / 40 s, pre-arm healthy from 22 s, arming refused (FAILED + "PreArm: ...")
+until the EKF uses GPS (40 s). `gps_lost = True` is a GPS loss as ArduPilot reports it: fix 0,
+the EKF loses its absolute position (constant position mode), GLOBAL_POSITION_INT keeps coming
+with frozen values.
+"""
 
 from __future__ import annotations
 
@@ -15,6 +24,7 @@ from shiner_uav.link.base import CommandRejected, LinkError, VehicleState
 from shiner_uav.link.modes import modes_match, normalise_mode
 
 UNIX_BASE_S = 1_700_000_000.0
+BOOT_GPS_FIX_S, BOOT_ORIGIN_S, BOOT_PREARM_S, BOOT_EKF_GPS_S = 9.0, 19.0, 22.0, 40.0
 
 
 class FakeLink:
@@ -30,7 +40,8 @@ class FakeLink:
                  start_ned: tuple[float, float, float] = (0.0, 0.0, 0.0),
                  brightness: Callable[[np.ndarray], float] | None = None,
                  armed: bool = False, mode: str | None = None, guid_timeout_s: float = 3.0,
-                 climb_mps: float = 3.0, gps_fix: int = 3) -> None:
+                 climb_mps: float = 3.0, gps_fix: int = 3, boot_scale: float | None = None,
+                 disarm_delay_s: float | None = None, system_time: bool = True) -> None:
         self.clock = clock
         self.ref = ref
         self.autopilot = autopilot
@@ -63,6 +74,42 @@ class FakeLink:
         self.opened = False
         self.closed = False
         self.in_air = bool(armed and -self.pos[2] > 0.5)
+        self.boot_t0 = clock.now()
+        self.boot_scale = boot_scale
+        self.gps_lost = False
+        self.disarm_delay_s = disarm_delay_s  # ArduPilot DISARM_DELAY: armed on the ground, no take-off
+        self.system_time = system_time  # SYSTEM_TIME with the true unix time (GPS time)
+        self.command_latency_s: dict[str, float] = {}  # command name -> seconds until its answer
+        self.armed_on_ground_s: float | None = None
+        self.statustexts: list[tuple[float, str]] = []
+        self.auto_disarms = 0
+        self.stream_requests: list[tuple[float, ...]] = []
+
+    # -- the cold-boot timeline ---------------------------------------------------------
+    def boot_s(self) -> float:
+        """Seconds since boot divided by the scale (inf: booted long ago)."""
+        if self.boot_scale is None:
+            return float("inf")
+        return (self.clock.now() - self.boot_t0) / self.boot_scale
+
+    def _fix(self) -> int:
+        if self.gps_lost:
+            return 0
+        return self.gps_fix if self.boot_s() >= BOOT_GPS_FIX_S else 0
+
+    def ekf_flags(self) -> int:
+        t = self.boot_s()
+        if t < 2.5:
+            return 0x0400
+        if t < BOOT_EKF_GPS_S:
+            return 0x00a7
+        return 0x00af if self.gps_lost else 0x033f
+
+    def ready_to_arm(self) -> bool:
+        return self.ekf_flags() & 0x10 != 0 and self.boot_s() >= BOOT_PREARM_S
+
+    def statustext(self, text: str) -> None:
+        self.statustexts.append((self.clock.now(), text))
 
     # -- physics -------------------------------------------------------------------
     def _flying(self) -> bool:
@@ -98,6 +145,15 @@ class FakeLink:
             if active < dt:
                 self.vel[:] = 0.0
         self.t_last = now
+        if self.armed and not self.in_air and self.takeoff_target_down is None:
+            if self.armed_on_ground_s is None:
+                self.armed_on_ground_s = now
+            elif self.disarm_delay_s is not None and now - self.armed_on_ground_s >= self.disarm_delay_s:
+                self.armed = False
+                self.auto_disarms += 1
+                self.statustext("Disarming motors: auto disarm")
+        if not self.armed or self.in_air:
+            self.armed_on_ground_s = None
         if not self.position_frozen:
             self._pos_time = now
         if not self.sensor_frozen:
@@ -115,23 +171,39 @@ class FakeLink:
             await self.clock.sleep(timeout_s)
             raise LinkError("no HEARTBEAT")
 
-    async def request_streams(self, rate_hz: float) -> None:
+    async def request_streams(self, rate_hz: float, status_rate_hz: float | None = None) -> None:
         self.commands.append(("request_streams", rate_hz))
+        self.stream_requests.append((self.clock.now(), rate_hz, status_rate_hz or rate_hz))
 
     def state(self) -> VehicleState:
         self._advance()
-        if self.position_frozen:
+        frozen = self.position_frozen or self.gps_lost
+        if frozen:
             pos = getattr(self, "_frozen_pos", None)
             if pos is None:
                 self._frozen_pos = pos = self.pos.copy()
         else:
             self._frozen_pos = None
             pos = self.pos
-        lat, lon, alt = ned_to_geodetic(pos[0], pos[1], pos[2], self.ref)
+        now = self.clock.now()
+        if self.boot_s() >= BOOT_ORIGIN_S:
+            lat, lon, alt = (float(x) for x in ned_to_geodetic(pos[0], pos[1], pos[2], self.ref))
+        else:
+            lat, lon, alt = 0.0, 0.0, -0.02  # what ArduPilot sends before its EKF has an origin
+        fix = self._fix()
+        text_t, text = self.statustexts[-1] if self.statustexts else (None, "")
+        arming = [(t, x) for t, x in self.statustexts if x.startswith("PreArm")]
+        boot = self.boot_s()
         return VehicleState(
             heartbeat_time_s=self._hb_time, autopilot=self.autopilot, mode=self.mode, armed=self.armed,
-            in_air=self.in_air, gps_fix_type=self.gps_fix, position_time_s=self._pos_time,
-            lat_deg=float(lat), lon_deg=float(lon), alt_amsl_m=float(alt),
+            in_air=self.in_air, gps_fix_type=fix, gps_satellites=12 if fix >= 3 else 0, gps_time_s=now,
+            ekf_flags=self.ekf_flags(), ekf_time_s=now,
+            prearm_ok=boot >= BOOT_PREARM_S and not self.gps_lost, sys_status_time_s=now,
+            statustext=text, statustext_time_s=text_t,
+            arming_text=arming[-1][1] if arming else "", arming_text_time_s=arming[-1][0] if arming else None,
+            system_time_unix_s=UNIX_BASE_S + now if self.system_time and boot >= BOOT_GPS_FIX_S else None,
+            system_time_rx_s=now if self.system_time and boot >= BOOT_GPS_FIX_S else None,
+            position_time_s=self._pos_time, lat_deg=lat, lon_deg=lon, alt_amsl_m=alt,
             relative_alt_m=float(self.home_down_m - pos[2]),
             vn_mps=float(self.vel[0]), ve_mps=float(self.vel[1]), vd_mps=float(self.vel[2]),
             battery_remaining_pct=self.battery_pct, battery_voltage_v=15.0,
@@ -141,6 +213,9 @@ class FakeLink:
         self._advance()
         self.commands.append((name, arg))
         await asyncio.sleep(0)
+        if self.command_latency_s.get(name):
+            await self.clock.sleep(self.command_latency_s[name])  # a slow ACK (CPU-starved autopilot link)
+            self._advance()
         if self.silent:
             raise CommandRejected(0, -1, f"{name}: no answer")
         if name in self.reject:
@@ -167,6 +242,9 @@ class FakeLink:
 
     async def arm(self) -> None:
         await self._command("arm")
+        if not self.ready_to_arm():
+            self.statustext("PreArm: Need Position Estimate")
+            raise CommandRejected(400, 4, "arm")
         self.armed = True
 
     async def disarm(self) -> None:
@@ -187,7 +265,9 @@ class FakeLink:
             return  # ignored outside the control mode (ArduPilot: silently)
         self.last_setpoint_s = self.clock.now()
         if self.takeoff_target_down is not None:
-            return
+            if self.autopilot == "px4" or -self.pos[2] < 0.5:
+                return  # still on the ground: the take-off goes on
+            self.takeoff_target_down = None  # ArduPilot: a velocity target ends a GUIDED take-off
         if self.armed and (self.in_air or vd_mps < 0):
             self.in_air = True
             self.vel = np.array([vn_mps, ve_mps, vd_mps], dtype=float)
@@ -210,9 +290,9 @@ async def drive(clock: FakeClock, seconds: float, tick_s: float = 0.01, until: C
         await asyncio.sleep(0)
 
 
-def unix_of(clock: FakeClock) -> Callable[[], float]:
-    """A unix clock that moves with the fake clock."""
-    return lambda: UNIX_BASE_S + clock.now()
+def unix_of(clock: FakeClock, offset_s: float = 0.0) -> Callable[[], float]:
+    """A unix clock that moves with the fake clock (offset_s off the true time)."""
+    return lambda: UNIX_BASE_S + offset_s + clock.now()
 
 
 def close_to(a: float, b: float, tol: float = 1e-6) -> bool:

@@ -117,6 +117,18 @@ def test_the_example_config_loads():
     cfg = agent_config_from_dict(_table())
     assert cfg.rule.params().radius_m == 25.0
     assert cfg.setpoint.resend_hz >= 5
+    assert cfg.reference is None  # the user sets it, or the operator's go brings it
+
+
+def test_shipped_layers_are_separated_and_under_the_ceiling_for_every_sysid():
+    from shiner_uav.agent.config import BARO_DRIFT_M
+
+    cfg = agent_config_from_dict(_table())
+    altitudes = {cfg.layer.altitude_m(sysid) for sysid in range(1, 256)}
+    assert max(altitudes) <= cfg.hard_limits.ceiling_m and max(altitudes) == cfg.layer.highest_m()
+    gaps = np.diff(sorted(altitudes))
+    assert len(altitudes) == cfg.layer.count and min(gaps) > 2 * BARO_DRIFT_M + 1.0
+    assert cfg.layer.altitude_m(1) == cfg.layer.base_m == cfg.layer.altitude_m(1 + cfg.layer.count)
 
 
 @pytest.mark.parametrize("section,key,value,needle", [
@@ -130,10 +142,18 @@ def test_the_example_config_loads():
     ("failsafe", "battery_low", "panic", "battery_low"),
     ("limits", "speed_max_mps", "fast", "speed_max_mps"),
     ("reference", "lat_deg", 123.0, "lat_deg"),
+    ("layer", "count", -1, "count"),
+    ("hard_limits", "ceiling_m", 0.0, "ceiling_m"),
+    ("hard_limits", "max_distance_m", "far", "max_distance_m"),
+    ("health", "min_satellites", -3, "min_satellites"),
+    ("telemetry", "status_rate_hz", 5000.0, "status_rate_hz"),
+    ("timeouts", "arm_window_s", 0.0, "arm_window_s"),
+    ("run", "duration_s", -5.0, "duration_s"),
+    ("link", "signing_key", 7, "signing_key"),
 ])
 def test_bad_config_names_the_key(section, key, value, needle):
     table = _table()
-    table[section][key] = value
+    table.setdefault(section, {"lat_deg": 1.0, "lon_deg": 2.0} if section == "reference" else {})[key] = value
     with pytest.raises(ConfigError) as exc:
         agent_config_from_dict(table, "agent.toml")
     assert needle in str(exc.value) and "\n" not in str(exc.value)

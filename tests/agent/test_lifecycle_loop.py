@@ -326,27 +326,34 @@ def test_connect_failure_exits_after_timeout(harness):
     run_async(main())
 
 
-def test_arm_rejected_exits_with_reason(harness):
+def test_arm_rejected_is_retried_within_the_window_then_exits_with_the_autopilots_reason(harness):
+    # deliberately changed from "3 tries 1 s apart": a real autopilot refuses for ~40 s
     async def main():
-        h = harness()
+        h = harness(base_config(timeouts={"arm_window_s": 9.0, "arm_retry_s": 2.0}))
         h.add(1, steps=5)
-        h.links[1].reject["arm"] = 4  # MAV_RESULT_FAILED
-        codes = await h.run_until_done(20)
+        link = h.links[1]
+        link.reject["arm"] = 4  # MAV_RESULT_FAILED
+        link.statustext("PreArm: Gyros inconsistent")
+        codes = await h.run_until_done(30)
         assert codes == {1: EXIT_ERROR}
-        assert "arm failed" in h.of(1, "exit")[0]["reason"]
-        assert sum(1 for c in h.links[1].commands if c[0] == "arm") == 3  # retried
+        reason = h.of(1, "exit")[0]["reason"]
+        assert reason.startswith("arm failed for 9 s") and "autopilot: PreArm: Gyros inconsistent" in reason
+        arms = [c for c in link.commands if c[0] == "arm"]
+        assert 4 <= len(arms) <= 6  # every arm_retry_s within the window
+        assert not link.armed
 
     run_async(main())
 
 
-def test_takeoff_rejected_lands(harness):
+def test_takeoff_rejected_is_retried_then_lands(harness):
     async def main():
-        h = harness()
+        h = harness(base_config(timeouts={"arm_window_s": 5.0}))
         h.add(1, steps=5)
         h.links[1].reject["takeoff"] = 4
         codes = await h.run_until_done(30)
         assert codes == {1: EXIT_FAILSAFE}
         assert h.of(1, "failsafe")[-1]["kind"] == "takeoff_failed"
+        assert sum(1 for c in h.links[1].commands if c[0] == "takeoff") >= 4
 
     run_async(main())
 

@@ -27,7 +27,7 @@ UNIX0 = 1_700_000_000.25
 
 def _healthy(now: float, **kw) -> VehicleState:
     base = dict(heartbeat_time_s=now, autopilot="ardupilot", mode="STABILIZE", armed=False, in_air=False,
-                gps_fix_type=3, position_time_s=now, lat_deg=47.0, lon_deg=8.0, alt_amsl_m=400.0,
+                gps_fix_type=3, position_time_s=now, lat_deg=47.397742, lon_deg=8.545594, alt_amsl_m=488.0,
                 relative_alt_m=0.0, battery_remaining_pct=90.0, sensor_value=1.0, sensor_time_s=now)
     base.update(kw)
     return VehicleState(**base)
@@ -57,7 +57,7 @@ def _fly_to_ready(lc: Lifecycle) -> float:
 
 
 def test_connect_retries_then_gives_up_after_the_timeout():
-    lc = Lifecycle(base_config(timeouts={"connect_s": 5.0, "retry_s": 1.0}), 1, steps=3)
+    lc = Lifecycle(base_config(timeouts={"connect_s": 5.0, "retry_s": 1.0}), 1, steps=3, go_now=True)
     (cmd,) = _commands(lc.start(0.0))
     assert cmd.name == "connect" and lc.phase is Phase.CONNECTING
     now = 0.0
@@ -72,14 +72,14 @@ def test_connect_retries_then_gives_up_after_the_timeout():
 
 
 def test_results_of_commands_no_longer_awaited_are_ignored():
-    lc = Lifecycle(base_config(), 1, steps=3)
+    lc = Lifecycle(base_config(), 1, steps=3, go_now=True)
     (cmd,) = _commands(lc.start(0.0))
     assert lc.command_done(cmd.id + 99, None, 0.1) == []
     assert lc.phase is Phase.CONNECTING
 
 
 def test_phases_map_to_the_published_flight_state():
-    lc = Lifecycle(base_config(), 2, steps=2)
+    lc = Lifecycle(base_config(), 2, steps=2, go_now=True)
     assert lc.flight_state is FlightState.GROUND
     now = _fly_to_ready(lc)
     assert lc.flight_state is FlightState.READY and lc.setpoint == "layer"
@@ -89,7 +89,7 @@ def test_phases_map_to_the_published_flight_state():
 
 
 def test_steps_fall_on_multiples_of_dt_of_the_unix_clock():
-    lc = Lifecycle(base_config(rule={"dt_s": 0.5}), 1, steps=4)
+    lc = Lifecycle(base_config(rule={"dt_s": 0.5}), 1, steps=4, go_now=True)
     now = _fly_to_ready(lc)
     fly = dict(mode="GUIDED", armed=True, in_air=True, relative_alt_m=lc.target_alt_m)
     _tick(lc, now, **fly)
@@ -107,7 +107,7 @@ def test_steps_fall_on_multiples_of_dt_of_the_unix_clock():
 
 def test_takeoff_that_never_reaches_the_layer_lands():
     cfg = base_config(timeouts={"takeoff_s": 10.0})
-    lc = Lifecycle(cfg, 1, steps=3)
+    lc = Lifecycle(cfg, 1, steps=3, go_now=True)
     (connect,) = _commands(lc.start(0.0))
     lc.command_done(connect.id, None, 0.0)
     (take,) = _commands(_tick(lc, 0.1))
@@ -128,7 +128,7 @@ def test_takeoff_that_never_reaches_the_layer_lands():
 
 def test_landed_but_still_armed_is_disarmed_and_a_stuck_landing_times_out():
     cfg = base_config(timeouts={"landing_s": 20.0})
-    lc = Lifecycle(cfg, 1, steps=1)
+    lc = Lifecycle(cfg, 1, steps=1, go_now=True)
     now = _fly_to_ready(lc)
     (land,) = _commands(lc.signal(now, "SIGTERM"))
     assert land.name == "set_mode" and land.arg == "LAND"
@@ -144,7 +144,7 @@ def test_landed_but_still_armed_is_disarmed_and_a_stuck_landing_times_out():
 
 
 def test_battery_low_trips_once():
-    lc = Lifecycle(base_config(failsafe={"battery_low": "rtl"}), 1, steps=100)
+    lc = Lifecycle(base_config(failsafe={"battery_low": "rtl"}), 1, steps=100, go_now=True)
     now = _fly_to_ready(lc)
     actions = lc.tick(Tick(now + 0.1, UNIX0 + now + 0.1, dataclasses.replace(
         _healthy(now + 0.1, mode="GUIDED", armed=True, in_air=True, relative_alt_m=lc.target_alt_m),
@@ -156,7 +156,7 @@ def test_battery_low_trips_once():
 def test_takeoff_refused_on_a_retry_while_climbing_counts_as_accepted():
     # The first NAV_TAKEOFF's ACK was lost; the retry is refused because the
     # vehicle is already climbing. The agent carries on to its layer.
-    lc = Lifecycle(base_config(timeouts={"retry_s": 1.0}), 1, steps=3)
+    lc = Lifecycle(base_config(timeouts={"retry_s": 1.0}), 1, steps=3, go_now=True)
     (connect,) = _commands(lc.start(0.0))
     lc.command_done(connect.id, None, 0.0)
     (take,) = _commands(_tick(lc, 0.1))
@@ -173,8 +173,10 @@ def test_takeoff_refused_on_a_retry_while_climbing_counts_as_accepted():
     assert lc.phase is Phase.READY
 
 
-def test_takeoff_refused_on_the_ground_is_retried_then_lands():
-    lc = Lifecycle(base_config(timeouts={"retry_s": 1.0}), 1, steps=3)
+def test_takeoff_refused_on_the_ground_is_retried_within_the_window_then_lands():
+    # deliberately changed from "3 tries": a slow or refused take-off is retried for the whole
+    # arm window (a CPU-starved link must not turn into a landing), then the end action
+    lc = Lifecycle(base_config(timeouts={"retry_s": 1.0, "arm_window_s": 5.0}), 1, steps=3, go_now=True)
     (connect,) = _commands(lc.start(0.0))
     lc.command_done(connect.id, None, 0.0)
     (take,) = _commands(_tick(lc, 0.1))
@@ -182,7 +184,7 @@ def test_takeoff_refused_on_the_ground_is_retried_then_lands():
     (cmd,) = _commands(lc.command_done(arm.id, None, 0.3))
     grounded = dict(mode="GUIDED", armed=True, in_air=False, relative_alt_m=0.0)
     tries, actions, t = 1, [], 0.3
-    while tries < 5 and t < 20:
+    while t < 20:
         actions = lc.command_done(cmd.id, "command NAV_TAKEOFF (22) rejected: FAILED (4)", t)
         if lc.phase is not Phase.TAKEOFF:
             break
@@ -190,5 +192,5 @@ def test_takeoff_refused_on_the_ground_is_retried_then_lands():
         retry = [c for c in _commands(_tick(lc, t, **grounded)) if c.name == "takeoff"]
         assert retry, "a refused take-off on the ground is retried"
         cmd, tries = retry[0], tries + 1
-    assert tries == 3
+    assert tries >= 5 and 5.0 < t < 7.0
     assert Log({"event": "failsafe", "kind": "takeoff_failed", "action": "land"}) in actions

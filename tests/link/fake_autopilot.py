@@ -4,11 +4,19 @@ It binds a UDP port (the link connects with udpout:127.0.0.1:PORT), answers HEAR
 COMMAND_LONG (SET_MESSAGE_INTERVAL, DO_SET_MODE, arm, take-off, land) and REQUEST_DATA_STREAM,
 and streams telemetry at the asked rates. Tests script it through its attributes and
 ``send()`` / ``send_raw()``; everything it heard is in ``received``.
+
+With ``boot_scale`` it follows ArduCopter 4.5's cold boot (shared/notes/autopilot-protocol.md),
+every time multiplied by the scale: GLOBAL_POSITION_INT with lat = lon = 0 until the EKF origin
+(19 s), GPS_RAW_INT fix 0 until 9 s, EKF_STATUS_REPORT 0x0400 / 0x00a7 / 0x033f at 2.5 / 5 / 40 s,
+SYS_STATUS pre-arm healthy from 22 s, arming refused (FAILED + "PreArm: ...") until 40 s.
+``gps_lost = True`` drops the fix and the EKF's absolute position while GLOBAL_POSITION_INT
+keeps coming with frozen values, as ArduPilot does.
 """
 
 from __future__ import annotations
 
 import asyncio
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -35,6 +43,12 @@ class FakeConfig:
     alt_amsl_m: float = 488.0
     sensor_name: str = "LIGHT"
     sensor_value: float = 0.25
+    boot_scale: float | None = None  # None: ready at once; else the ArduPilot cold boot times this
+
+
+# ArduCopter 4.5.5 cold boot (s): GPS fix, EKF origin, pre-arm healthy, EKF using GPS
+BOOT_GPS_FIX_S, BOOT_ORIGIN_S, BOOT_PREARM_S, BOOT_EKF_GPS_S = 9.0, 19.0, 22.0, 40.0
+PREARM_BIT = mavlink2.MAV_SYS_STATUS_PREARM_CHECK
 
 
 class FakeAutopilot(asyncio.DatagramProtocol):
@@ -62,7 +76,33 @@ class FakeAutopilot(asyncio.DatagramProtocol):
         else:
             self.custom_mode = modes.ARDUCOPTER_NUMBERS["STABILIZE"]
         self.send_heartbeats = True
+        self.gps_lost = False
+        self._frozen: tuple | None = None
+        self._boot_t0 = time.monotonic()
         self._tasks: list[asyncio.Task] = []
+
+    # ------------------------------------------------------------ boot timeline
+    def boot_s(self) -> float:
+        """Seconds since boot, divided by the boot scale (so comparable with the real timeline)."""
+        scale = self.cfg.boot_scale
+        return float("inf") if scale is None else (time.monotonic() - self._boot_t0) / scale
+
+    def gps_fix(self) -> bool:
+        return not self.gps_lost and self.boot_s() >= BOOT_GPS_FIX_S
+
+    def origin_set(self) -> bool:
+        return self.boot_s() >= BOOT_ORIGIN_S
+
+    def ekf_flags(self) -> int:
+        t = self.boot_s()
+        if t < 2.5:
+            return 0x0400
+        if t < BOOT_EKF_GPS_S:
+            return 0x00a7
+        return 0x00af if self.gps_lost else 0x033f  # GPS lost: no absolute position, const_pos_mode
+
+    def ready_to_arm(self) -> bool:
+        return self.ekf_flags() & 0x10 != 0 and self.boot_s() >= BOOT_PREARM_S
 
     # pymavlink writes packed packets here
     def write(self, data: bytes) -> None:
@@ -71,6 +111,7 @@ class FakeAutopilot(asyncio.DatagramProtocol):
 
     async def start(self) -> "FakeAutopilot":
         loop = asyncio.get_running_loop()
+        self._boot_t0 = time.monotonic()
         self.transport, _ = await loop.create_datagram_endpoint(lambda: self, local_addr=("127.0.0.1", self.port))
         self._tasks.append(asyncio.ensure_future(self._heartbeats()))
         self._tasks.append(asyncio.ensure_future(self._streams()))
@@ -110,26 +151,48 @@ class FakeAutopilot(asyncio.DatagramProtocol):
     def global_position(self) -> Any:
         c = self.cfg
         vn, ve, vd = self.velocity
-        return mavlink2.MAVLink_global_position_int_message(
-            0, int(c.lat_deg * 1e7), int(c.lon_deg * 1e7), int((c.alt_amsl_m + self.rel_alt_m) * 1000),
-            int(self.rel_alt_m * 1000), int(vn * 100), int(ve * 100), int(vd * 100), 0)
+        if not self.origin_set():
+            values: tuple = (0, 0, -20, 0, 0, 0, 0)  # what ArduPilot sends before the EKF origin
+        else:
+            values = (int(c.lat_deg * 1e7), int(c.lon_deg * 1e7), int((c.alt_amsl_m + self.rel_alt_m) * 1000),
+                      int(self.rel_alt_m * 1000), int(vn * 100), int(ve * 100), int(vd * 100))
+        if self.gps_lost:
+            self._frozen = self._frozen or values  # the estimate stops: the same values keep coming
+            values = self._frozen
+        else:
+            self._frozen = None
+        return mavlink2.MAVLink_global_position_int_message(0, *values, 0)
 
     def telemetry(self, msg_id: int) -> Any | None:
+        c = self.cfg
         if msg_id == mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             return self.global_position()
         if msg_id == mavlink2.MAVLINK_MSG_ID_SYS_STATUS:
-            return mavlink2.MAVLink_sys_status_message(0, 0, 0, 500, 12600, -1, 87, 0, 0, 0, 0, 0, 0)
+            health = PREARM_BIT if self.boot_s() >= BOOT_PREARM_S and not self.gps_lost else 0
+            return mavlink2.MAVLink_sys_status_message(PREARM_BIT, PREARM_BIT, health, 500, 12600, -1, 87,
+                                                       0, 0, 0, 0, 0, 0)
         if msg_id == mavlink2.MAVLINK_MSG_ID_GPS_RAW_INT:
-            c = self.cfg
-            return mavlink2.MAVLink_gps_raw_int_message(0, 3, int(c.lat_deg * 1e7), int(c.lon_deg * 1e7),
-                                                        int(c.alt_amsl_m * 1000), 80, 120, 0, 0, 12)
+            fix, sats = (3, 12) if self.gps_fix() else (0, 0)
+            return mavlink2.MAVLink_gps_raw_int_message(0, fix, int(c.lat_deg * 1e7), int(c.lon_deg * 1e7),
+                                                        int(c.alt_amsl_m * 1000), 80, 120, 0, 0, sats)
         if msg_id == mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS:
             return mavlink2.MAVLink_battery_status_message(0, 0, 0, 2500, [4200, 4200, 4200] + [65535] * 7,
                                                            -1, -1, -1, 87)
         if msg_id == mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             landed = mavlink2.MAV_LANDED_STATE_ON_GROUND if self.landed else mavlink2.MAV_LANDED_STATE_IN_AIR
             return mavlink2.MAVLink_extended_sys_state_message(0, landed)
+        if msg_id == mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME:
+            unix_us = int(time.time() * 1e6) if self.boot_s() >= BOOT_GPS_FIX_S else 0  # GPS time
+            return mavlink2.MAVLink_system_time_message(unix_us, 0)
+        if msg_id == mavlink2.MAVLINK_MSG_ID_EKF_STATUS_REPORT and c.flavour != "px4":
+            return mavlink2.MAVLink_ekf_status_report_message(self.ekf_flags(), 0.1, 0.1, 0.1, 0.1, 0.0)
+        if msg_id == mavlink2.MAVLINK_MSG_ID_ESTIMATOR_STATUS and c.flavour == "px4":
+            return mavlink2.MAVLink_estimator_status_message(0, self.ekf_flags() & 0x3ff, 0.1, 0.1, 0.1, 0.1,
+                                                             0.1, 0.1, 1.0, 1.0)
         return None
+
+    def statustext(self, text: str, severity: int = mavlink2.MAV_SEVERITY_CRITICAL) -> None:
+        self.send(mavlink2.MAVLink_statustext_message(severity, text.encode()[:50]))
 
     def ack(self, command: int, result: int, to: Any) -> None:
         target = self.cfg.ack_target_system if self.cfg.ack_target_system is not None else to.get_srcSystem()
@@ -151,7 +214,8 @@ class FakeAutopilot(asyncio.DatagramProtocol):
             mavlink2.MAV_DATA_STREAM_EXTENDED_STATUS: [mavlink2.MAVLINK_MSG_ID_SYS_STATUS,
                                                        mavlink2.MAVLINK_MSG_ID_GPS_RAW_INT,
                                                        mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE],
-            mavlink2.MAV_DATA_STREAM_EXTRA3: [mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS],
+            mavlink2.MAV_DATA_STREAM_EXTRA3: [mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS, mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME,
+                                              mavlink2.MAVLINK_MSG_ID_EKF_STATUS_REPORT],
         }
         while True:
             await asyncio.sleep(tick_s)
@@ -216,6 +280,10 @@ class FakeAutopilot(asyncio.DatagramProtocol):
                 self.custom_mode = custom
             self.ack(cmd, ACCEPTED, msg)
         elif cmd == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+            if msg.param1 == 1 and not self.ready_to_arm():
+                self.statustext("PreArm: Need Position Estimate")
+                self.ack(cmd, mavlink2.MAV_RESULT_FAILED, msg)
+                return
             self.armed = msg.param1 == 1
             self.ack(cmd, ACCEPTED, msg)
         elif cmd == mavlink2.MAV_CMD_NAV_TAKEOFF:

@@ -171,7 +171,9 @@ def test_open_link_mavsdk_and_no_signing():
     link = open_link("mavsdk", "/dev/ttyUSB0:57600", 4, MonotonicClock(), SensorSpec(), None)
     from shiner_uav.link import VehicleLink
 
-    assert isinstance(link, MavsdkLink) and link.url == "serial:///dev/ttyUSB0:57600" and not link.raw
+    # a serial port goes through our own transport (reopened after a hang-up), never MAVSDK's
+    assert isinstance(link, MavsdkLink) and link.url == "serial:///dev/ttyUSB0:57600" and link.raw
+    assert not open_link("mavsdk", "udpout:127.0.0.1:14550", 4, MonotonicClock(), SensorSpec(), None).raw
     assert isinstance(link, VehicleLink)
     with pytest.raises(LinkError, match="cannot sign"):
         MavsdkLink("udpout:127.0.0.1:16999", 1, MonotonicClock(), SensorSpec(), signing_key=bytes(32))

@@ -13,6 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from shiner_uav.clock import FakeClock, MonotonicClock
 from shiner_uav.link import CommandRejected, LinkError, SensorSpec, open_link
 from shiner_uav.link.pymavlink_link import PymavlinkLink, load_signing_key
+from shiner_uav.link.telemetry import streams_for
 
 from .fake_autopilot import FakeAutopilot, FakeConfig
 
@@ -249,8 +250,11 @@ def test_message_interval_falls_back_to_request_data_stream(udp_port, behaviour)
             assert fake.data_streams[mavlink2.MAV_DATA_STREAM_EXTENDED_STATUS] == 5
             assert math.isfinite(link.state().lat_deg)
             tried = [c for c in fake.commands if c.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL]
-            # unanswered: gave up after the first message (4 attempts), not all five
-            assert len(tried) == (5 if behaviour == "unsupported" else 4)
+            # unanswered: gave up after the first message (4 attempts), not all of them
+            assert len(tried) == (len(streams_for("ardupilot")) if behaviour == "unsupported" else 4)
+            # the fallback asks for the groups that carry what is needed, never for MAV_DATA_STREAM_ALL
+            assert set(fake.data_streams) == {mavlink2.MAV_DATA_STREAM_POSITION,
+                                              mavlink2.MAV_DATA_STREAM_EXTENDED_STATUS, mavlink2.MAV_DATA_STREAM_EXTRA3}
         finally:
             await link.close()
             await fake.stop()

@@ -1,0 +1,34 @@
+"""The swarm's time: the companion's unix clock corrected to the autopilot's GPS time.
+
+A Raspberry Pi without an RTC or NTP can be seconds (or years) off; every autopilot with a GPS
+fix knows the time to a few milliseconds and says so in SYSTEM_TIME.time_unix_usec (0 until
+then; ArduPilot AP_RTC, PX4 mavlink SYSTEM_TIME). The agent stamps its bus messages, checks its
+neighbours' stamps and aligns its step grid with this corrected time; staleness and the step
+schedule themselves run on the monotonic clock. Pure: samples in, offset out.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections import deque
+
+
+class ClockOffset:
+    """Median of the last `samples` (autopilot GPS time - companion unix time) differences."""
+
+    def __init__(self, samples: int = 9) -> None:
+        self._diffs: deque[float] = deque(maxlen=samples)
+
+    def offer(self, autopilot_unix_s: float, local_unix_s: float) -> None:
+        """One SYSTEM_TIME: the autopilot's unix time and the companion's unix time at its receipt."""
+        self._diffs.append(float(autopilot_unix_s) - float(local_unix_s))
+
+    @property
+    def offset_s(self) -> float | None:
+        """How far the companion's clock is behind GPS time (s; negative: ahead); None if unknown."""
+        return statistics.median(self._diffs) if self._diffs else None
+
+    def swarm_unix(self, local_unix_s: float) -> float:
+        """The swarm time for a companion unix time (unchanged while GPS time is unknown)."""
+        offset = self.offset_s
+        return local_unix_s if offset is None else local_unix_s + offset

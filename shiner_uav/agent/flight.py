@@ -1,0 +1,368 @@
+"""The flight phases: takeoff, ready, swarming, hold, failsafe, ending, landing, done.
+
+Steps are scheduled on the monotonic clock: step grid point 0 is the first multiple of dt of the
+swarm time (GPS time from the autopilot, else the companion's unix clock) after the swarm
+starts, converted to monotonic time once; from then on a step of the unix clock (NTP, a Pi
+without RTC) changes nothing. A hold keeps the grid, so a swarm that resumes steps together.
+"""
+
+from __future__ import annotations
+
+import math
+
+from shiner_uav.agent.actions import (
+    AIR_PHASES,
+    ENDING_PHASES,
+    EXIT_ERROR,
+    EXIT_FAILSAFE,
+    EXIT_HEARTBEAT,
+    EXIT_OK,
+    EXIT_PILOT,
+    Action,
+    Log,
+    Phase,
+    Step,
+    Tick,
+)
+from shiner_uav.agent.ground import GroundPhases
+from shiner_uav.agent.health import airborne, climbing, heartbeat_fresh, judge_position, sensor_fresh
+from shiner_uav.agent.machine import END_MODES
+from shiner_uav.link.modes import PX4, modes_match
+
+_MAX_RETRIES = 3  # of a refused mode change at the end
+START_MARGIN_S = 0.5  # > the publish period plus latency: every agent has heard the last READY by then
+_AUTOPILOT_FAILSAFE_TEXT_S = 3.0  # a mode change this soon after a STATUSTEXT naming a failsafe is the autopilot's
+
+
+class FlightPhases(GroundPhases):
+    """Ticks of the phases in the air, their failsafes and the results of their commands."""
+
+    # ------------------------------------------------------------------ checks in the air
+    def _expected_modes(self) -> tuple[str, ...]:
+        if self.phase is Phase.LANDING:
+            return (self._end_mode, "LAND") if self._end_mode == "RTL" else (self._end_mode,)
+        return (self._control_mode(),)
+
+    def _air_checks(self, t: Tick, out: list[Action]) -> bool:
+        """Failsafes common to the phases in control; True if one fired (the tick is handled)."""
+        v = t.vehicle
+        phase = self.phase
+        monitored = phase in AIR_PHASES or phase in ENDING_PHASES or phase is Phase.ARMING
+        if not monitored or not self.in_control:
+            return False
+        if not heartbeat_fresh(v, t.now_s, self.cfg):  # autopilot silent: hands off, wait for it
+            self._failsafe("heartbeat_lost", "stop_and_reconnect", t.now_s, out)
+            return True
+        if self._pending is not None and self._pending.command.name in ("set_mode", "take_control"):
+            return False  # our own mode change is under way
+        mode_ok = any(modes_match(self.flavour, m, v.mode) for m in self._expected_modes())
+        on_ground = phase is Phase.TAKEOFF and v.in_air is not True and not airborne(v)
+        armed_lost = (self._armed_seen and not v.armed and not on_ground
+                      and phase in (Phase.TAKEOFF, Phase.READY, Phase.SWARMING, Phase.HOLD))
+        if not mode_ok or armed_lost:
+            what = f"mode {v.mode}" if not mode_ok else "disarmed"
+            text = v.statustext if v.statustext_time_s is not None and \
+                t.now_s - v.statustext_time_s <= _AUTOPILOT_FAILSAFE_TEXT_S else ""
+            if "failsafe" in text.lower():
+                self._failsafe("autopilot_failsafe", "stop", t.now_s, out, detail=f"{what}: {text}")
+                return True
+            action = self.cfg.failsafe.pilot_mode_change
+            self._failsafe("pilot_mode_change", action, t.now_s, out, detail=what)
+            if action == "exit":
+                self._finish(EXIT_PILOT, f"pilot took control ({what})", out)
+            return True
+        if phase not in AIR_PHASES:
+            return False
+        pct = v.battery_remaining_pct
+        if pct is not None and pct < self.cfg.failsafe.battery_low_pct and not self._battery_tripped:
+            self._battery_tripped = True
+            action = self.cfg.failsafe.battery_low
+            out.append(Log({"event": "failsafe", "kind": "battery_low", "action": action, "battery_pct": pct}))
+            self._begin_end(action, EXIT_FAILSAFE, f"battery low ({pct:.0f}%)", t.now_s, out)
+            return True
+        if phase in (Phase.READY, Phase.SWARMING) or (phase is Phase.TAKEOFF and self.flavour == PX4):
+            stale = self._stale_reasons(t, phase)
+            if stale:
+                for key, (kind, detail) in stale.items():
+                    out.append(Log({"event": "failsafe", "kind": kind, "action": "hold", "detail": detail}))
+                    self._enter_hold(key, kind, t.now_s, out)
+                return True
+        return False
+
+    def _stale_reasons(self, t: Tick, resume: Phase) -> dict[str, tuple[str, str]]:
+        """What makes the vehicle hold now: {"position"|"sensor": (kind, detail)}."""
+        reasons: dict[str, tuple[str, str]] = {}
+        pos = judge_position(t.vehicle, t.now_s, self.cfg)
+        if not pos.ok:
+            reasons["position"] = (pos.kind, pos.detail)
+        if resume is not Phase.TAKEOFF and not sensor_fresh(t.vehicle, t.now_s, self.cfg):
+            reasons["sensor"] = ("sensor_stale", "no fresh sensor value")
+        return reasons
+
+    def _enter_hold(self, key: str, kind: str, now_s: float, out: list[Action]) -> None:
+        """Hold (zero velocity) for `key` ("operator", "position", "sensor")."""
+        if self.phase is not Phase.HOLD:
+            self._resume = self.phase
+            if self.phase is Phase.SWARMING:
+                self._pause_swarm(now_s)
+            self._enter(Phase.HOLD, now_s, out)
+        self._hold.setdefault(key, (kind, now_s))
+        self.setpoint = "zero"
+
+    def _failsafe(self, kind: str, action: str, now_s: float, out: list[Action], detail: str = "") -> None:
+        entry = {"event": "failsafe", "kind": kind, "action": action}
+        if detail:
+            entry["detail"] = detail
+        out.append(Log(entry))
+        if self.phase is Phase.SWARMING:
+            self._pause_swarm(now_s)
+        if self.phase is not Phase.FAILSAFE:
+            self._resume = self.phase if self.phase is not Phase.HOLD else (self._resume or Phase.READY)
+        self._failsafe_kind, self._failsafe_detail = kind, detail
+        self.setpoint = "none"  # stop sending at once
+        self._pending = None
+        self._enter(Phase.FAILSAFE, now_s, out)
+
+    # ------------------------------------------------------------------ phases
+    def _tick_takeoff(self, t: Tick, out: list[Action]) -> None:
+        v = t.vehicle
+        if self._disarmed_before_takeoff(t, out):
+            return
+        if math.isfinite(v.relative_alt_m) and v.relative_alt_m >= self.target_alt_m - self.cfg.layer.tolerance_m:
+            self._enter(Phase.READY, t.now_s, out)
+            self.setpoint = "layer"
+            return
+        if t.now_s - self._since_s > self.cfg.timeouts.takeoff_s:
+            out.append(Log({"event": "failsafe", "kind": "takeoff_timeout", "action": "land"}))
+            self._begin_end("land", EXIT_FAILSAFE, "take-off did not reach the layer in time", t.now_s, out)
+            return
+        if self.setpoint == "none" and self._pending is None and not self._takeoff_sent:
+            if climbing(v):
+                # A take-off whose ACK was lost is answered FAILED on the retry, because the
+                # vehicle is already climbing: it was accepted.
+                self._takeoff_sent = True
+                self._retries = 0
+                out.append(Log({"event": "info", "message": "take-off under way: a refused retry is ignored"}))
+            elif t.now_s >= self._next_try_s:
+                self._command("takeoff", t.now_s, out, self.target_alt_m)
+
+    def _tick_ready(self, t: Tick, out: list[Action]) -> None:
+        self.setpoint = "layer"
+        v = t.vehicle
+        if not (math.isfinite(v.relative_alt_m)
+                and abs(v.relative_alt_m - self.target_alt_m) <= 2 * self.cfg.layer.tolerance_m):
+            return
+        if self._wait_done or t.ready_count >= self.wait_swarm:
+            first = not self._wait_done and self.wait_swarm > 1
+            self._wait_done = True
+            self.waiting_for = []
+            self._start_swarm(t, out, t.ready_since_s if first else None)
+        elif t.now_s - self._since_s > self.cfg.timeouts.wait_swarm_s:
+            out.append(Log({"event": "info", "message": f"wait-swarm timeout: {t.ready_count}/"
+                            f"{self.wait_swarm} ready after {self.cfg.timeouts.wait_swarm_s:g} s; starting"}))
+            self._wait_done = True
+            self.waiting_for = []
+            self._start_swarm(t, out)
+        else:
+            self.waiting_for = [f"neighbours ready ({t.ready_count}/{self.wait_swarm})"]
+            self._throttled_log(t.now_s, out, {"event": "waiting", "phase": self.phase.value,
+                                               "for": self.waiting_for})
+
+    def _next_grid_s(self, now_s: float) -> float:
+        """The first step grid point at or after now (monotonic)."""
+        assert self._grid_origin_s is not None
+        dt = self.cfg.rule.dt_s
+        k = math.floor((now_s - self._grid_origin_s) / dt + 1.0 - 1e-9)
+        return self._grid_origin_s + k * dt
+
+    def _start_swarm(self, t: Tick, out: list[Action], ready_since_s: float | None = None) -> None:
+        """Begin stepping at the next grid point; after a wait for the swarm, at the first grid
+        point START_MARGIN_S after the last vehicle published READY, which every agent heard at
+        (nearly) the same time, so that they all take their first step together."""
+        if self._grid_origin_s is None:
+            # grid point 0: the next multiple of dt of the swarm time, as a monotonic time (once)
+            dt = self.cfg.rule.dt_s
+            first_unix = math.floor(t.unix_s / dt + 1.0 - 1e-9) * dt
+            self._grid_origin_s = t.now_s + (first_unix - t.unix_s)
+        not_before = t.now_s if ready_since_s is None else max(t.now_s, ready_since_s + START_MARGIN_S)
+        self._next_step_s = self._next_grid_s(not_before)
+        self._swarm_started_s = t.now_s
+        self._enter(Phase.SWARMING, t.now_s, out)
+        self.setpoint = "layer"  # until the first step
+
+    def _swarm_over(self, now_s: float) -> bool:
+        elapsed = self._swarm_elapsed_s + (now_s - self._swarm_started_s if self._swarm_started_s is not None else 0)
+        if self.duration_s is not None and elapsed >= self.duration_s:
+            return True
+        return self.steps is not None and self.steps_done >= self.steps
+
+    def _tick_swarming(self, t: Tick, out: list[Action]) -> None:
+        assert self._next_step_s is not None
+        if t.now_s < self._next_step_s - 1e-6:
+            return
+        if self._swarm_over(t.now_s):
+            self._begin_end(self.cfg.failsafe.end_action, EXIT_OK, "run complete", t.now_s, out)
+            return
+        out.append(Step(self.steps_done, self._next_step_s))
+        self.setpoint = "rule"
+        self.steps_done += 1
+        self._next_step_s += self.cfg.rule.dt_s
+        if self._next_step_s < t.now_s - 1e-6:  # fell behind (a stall): skip, never burst
+            self._next_step_s = self._next_grid_s(t.now_s)
+
+    def _tick_hold(self, t: Tick, out: list[Action]) -> None:
+        self.setpoint = "zero"
+        resume = self._resume or Phase.READY
+        stale = self._stale_reasons(t, resume)
+        for key in [k for k in self._hold if k != "operator" and k not in stale]:
+            kind, _ = self._hold.pop(key)
+            out.append(Log({"event": "info", "message": f"{kind} cleared"}))
+        for key, (kind, detail) in stale.items():
+            if key not in self._hold:
+                out.append(Log({"event": "failsafe", "kind": kind, "action": "hold", "detail": detail}))
+                self._hold[key] = (kind, t.now_s)
+        for key, (kind, since) in self._hold.items():
+            if key != "operator" and t.now_s - since > self.cfg.timeouts.hold_then_land_s:
+                out.append(Log({"event": "failsafe", "kind": kind, "action": "land"}))
+                self._begin_end("land", EXIT_FAILSAFE, f"{kind} for {self.cfg.timeouts.hold_then_land_s:g} s",
+                                t.now_s, out)
+                return
+        if not self._hold:
+            out.append(Log({"event": "info", "message": f"hold over: resuming {resume.value}"}))
+            self._resume_to(resume, t.now_s, out)
+
+    def _resume_to(self, resume: Phase, now_s: float, out: list[Action]) -> None:
+        """Go back to a flight phase after a hold or a failsafe."""
+        v = self._vehicle
+        if resume is Phase.SWARMING and self._grid_origin_s is not None:
+            self._enter(Phase.SWARMING, now_s, out)
+            self._swarm_started_s = now_s
+            self._next_step_s = self._next_grid_s(now_s)
+            self.setpoint = "layer"
+        elif resume is Phase.TAKEOFF:
+            self._enter(Phase.TAKEOFF, now_s, out)
+            # a velocity setpoint ended ArduPilot's own take-off: climb with setpoints from here
+            if self.flavour == PX4 or climbing(v):
+                self.setpoint, self._takeoff_sent = "layer", True
+            else:
+                self.setpoint, self._takeoff_sent = "none", False
+        elif resume in ENDING_PHASES:
+            action = {mode: name for name, mode in END_MODES.items()}.get(self._end_mode, "land")
+            self._begin_end(action, self._exit_code_after_landing, self._end_reason or "resumed ending", now_s, out)
+        elif resume is Phase.HOLD or "operator" in self._hold:
+            self._hold.setdefault("operator", ("operator", now_s))
+            self._enter(Phase.HOLD, now_s, out)
+            self.setpoint = "zero"
+        else:
+            self._enter(Phase.READY, now_s, out)
+            self.setpoint = "layer"
+
+    def _tick_failsafe(self, t: Tick, out: list[Action]) -> None:
+        v = t.vehicle
+        self.setpoint = "none"
+        fresh = heartbeat_fresh(v, t.now_s, self.cfg)
+        if self._failsafe_kind == "heartbeat_lost":
+            if self._pending is not None:
+                return
+            if not fresh:
+                if t.now_s - self._since_s > self.cfg.timeouts.heartbeat_giveup_s:
+                    self._finish(EXIT_HEARTBEAT, f"autopilot heartbeat lost for "
+                                 f"{self.cfg.timeouts.heartbeat_giveup_s:g} s", out)
+                return
+            self._command("reconnect", t.now_s, out)
+            return
+        # pilot or the autopilot's own failsafe: resume only when handed back in the control mode
+        if v.armed and modes_match(self.flavour, self._control_mode(), v.mode) and fresh:
+            resume = self._resume or Phase.READY
+            if resume in ENDING_PHASES or resume is Phase.SWARMING:
+                resume = Phase.READY  # climb back to the layer first
+            out.append(Log({"event": "info", "message": f"control handed back ({v.mode}): resuming"}))
+            self._wait_done = True
+            self._resume_to(resume, t.now_s, out)
+            return
+        if not v.armed and v.in_air is not True and fresh:
+            if self._failsafe_kind == "autopilot_failsafe":
+                self._finish(EXIT_FAILSAFE, f"the autopilot's failsafe ended the flight ({self._failsafe_detail}); "
+                             f"vehicle disarmed in {v.mode}", out)
+            else:
+                self._finish(EXIT_PILOT, f"pilot took control; vehicle now disarmed in {v.mode}", out)
+
+    def _tick_ending(self, t: Tick, out: list[Action]) -> None:
+        self.setpoint = "zero"
+        v = t.vehicle
+        if not v.armed and v.in_air is not True:
+            self.setpoint = "none"  # on the ground and disarmed already: nothing to land
+            self._enter(Phase.DONE, t.now_s, out)
+            self._finish(self._exit_code_after_landing, self._end_reason or "landed", out)
+            return
+        if self._pending is None and t.now_s >= self._next_try_s:
+            self._command("set_mode", t.now_s, out, self._end_mode)
+
+    def _tick_landing(self, t: Tick, out: list[Action]) -> None:
+        v = t.vehicle
+        self.setpoint = "none"
+        if not v.armed:
+            self._enter(Phase.DONE, t.now_s, out)
+            self._finish(self._exit_code_after_landing, self._end_reason or "landed", out)
+            return
+        if v.in_air is False:
+            if self._landed_since_s is None:
+                self._landed_since_s = t.now_s
+            elif t.now_s - self._landed_since_s > 3.0 and self._pending is None and not self._ground_disarm_sent:
+                self._ground_disarm_sent = True
+                self._command("disarm", t.now_s, out)
+        else:
+            self._landed_since_s = None
+        if t.now_s - self._since_s > self.cfg.timeouts.landing_s:
+            self._finish(EXIT_ERROR, f"not landed and disarmed after {self.cfg.timeouts.landing_s:g} s", out)
+
+    def _tick_done(self, t: Tick, out: list[Action]) -> None:
+        pass
+
+    # ------------------------------------------------------------------ command results
+    def _flight_success(self, name: str, now_s: float, out: list[Action]) -> None:
+        if name == "set_mode" and self.phase is Phase.ENDING:
+            self.setpoint = "none"
+            if self._end_mode == "LOITER":
+                self._enter(Phase.DONE, now_s, out)
+                self._finish(self._exit_code_after_landing, self._end_reason, out)
+            else:
+                self._enter(Phase.LANDING, now_s, out)
+        elif name == "reconnect":
+            self._after_reconnect(now_s, out)
+
+    def _after_reconnect(self, now_s: float, out: list[Action]) -> None:
+        """The heartbeat is back and the streams are asked for: resume only if still in control
+        (the next tick's mode check hands off otherwise)."""
+        v = self._vehicle
+        out.append(Log({"event": "info", "message": "autopilot heartbeat back: streams requested"}))
+        resume = self._resume or Phase.READY
+        self._failsafe_kind = ""
+        if not v.armed and resume not in (Phase.ARMING,) and self._armed_seen:
+            self._finish(EXIT_HEARTBEAT, f"the autopilot came back disarmed in {v.mode} after a heartbeat loss "
+                         "(rebooted?)", out)
+            return
+        if self._end_on_reconnect:
+            action, self._end_on_reconnect = self._end_on_reconnect, ""
+            self._begin_end(action, EXIT_OK, f"operator {action}", now_s, out)
+            return
+        if resume is Phase.ARMING:
+            self._enter(Phase.ARMING, now_s, out)
+            self._next_try_s = now_s
+            return
+        if resume in (Phase.ENDING, Phase.LANDING):
+            self._enter(resume, now_s, out)
+            return
+        self._resume_to(resume, now_s, out)
+
+    def _flight_failure(self, name: str, error: str, now_s: float, out: list[Action]) -> None:
+        self._next_try_s = now_s + self.cfg.timeouts.retry_s
+        out.append(Log({"event": "info", "message": f"{name} failed (try {self._retries}): {error}{self._says()}"}))
+        if name != "set_mode" or self._retries < _MAX_RETRIES:
+            return  # the phase's tick retries after retry_s
+        if self._end_mode != "LAND":
+            out.append(Log({"event": "info", "message": f"{self._end_mode} refused: landing instead"}))
+            self._end_mode = "LAND"
+            self._retries = 0
+        else:
+            self._finish(EXIT_ERROR, f"cannot switch to LAND: {error}", out)
