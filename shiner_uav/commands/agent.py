@@ -17,14 +17,24 @@ from shiner_uav.config import ConfigError, UsageError, config_dir
 
 DEFAULT_CONFIG = "agent.toml"
 EPILOG = """\
-lifecycle: connecting, waiting_healthy, taking_control, arming, takeoff, ready (--wait-swarm),
-swarming, ending, landing, done; hold (own position/sensor stale: zero velocity, then land) and
-failsafe (pilot changed the mode: stop sending, wait or exit; heartbeat lost: stop, reconnect).
+lifecycle: connecting, waiting_healthy (GPS fix, EKF position, pre-arm checks, sensor: as the
+autopilot reports them), waiting_go (the operator's go; --go now gives it at start), taking_control,
+arming (retried within timeouts.arm_window_s, the autopilot's reason in the log), takeoff, ready
+(--wait-swarm), swarming, ending, landing, done; hold (the operator's hold, or own position/sensor
+stale: zero velocity, a stale one lands after timeouts.hold_then_land_s) and failsafe (a pilot or
+the autopilot's failsafe changed the mode: stop sending, wait or exit; heartbeat lost: stop,
+reconnect). A log line every timeouts.waiting_log_s says what the agent still waits for.
+run length: --steps N or --duration S, else [run] duration_s of the config (60 s as shipped).
+hard limits (before taking control): hard_limits.max_distance_m from the reference point, the
+sysid's layer under hard_limits.ceiling_m, inside the fence. No reference point configured: the
+operator's go brings one; with --go now the vehicle's own home is used (and logged).
 SIGINT/SIGTERM: the end action (land by default), then exit; a second signal exits at once.
 
-exit status: 0 end action completed (landed and disarmed), 1 could not connect / get healthy /
-arm / land, 2 bad flag or config, 3 a pilot took over, 4 a failsafe ended the flight (stale data,
-battery, take-off), 5 autopilot heartbeat lost, 130 a second signal.
+exit status: 0 end action completed (landed and disarmed) or stopped on the ground, 1 could not
+connect / get healthy / take control / arm / land, 2 bad flag or config, 3 a pilot took over,
+4 a failsafe ended the flight (stale data, battery, take-off, the autopilot's own failsafe),
+5 autopilot heartbeat lost (or it came back rebooted), 6 refused by a hard limit (distance from
+the reference, ceiling, outside the fence), 130 a second signal.
 """
 
 
@@ -37,25 +47,37 @@ def register(subparsers: Any) -> None:
                    help="MAVLink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/ttyX,BAUD")
     p.add_argument("--config", default=None, help="agent TOML (default: configs/agent.toml)")
     p.add_argument("--swarm", default="shiner", help="swarm name: Zenoh key shiner/<swarm>/state/<sysid>")
+    p.add_argument("--go", choices=("operator", "now"), default="operator",
+                   help="when to take off: 'operator' (default) waits healthy on the ground for the operator's go; "
+                        "'now' takes off as soon as the vehicle is healthy (tests, a single bench vehicle)")
     run_len = p.add_mutually_exclusive_group()
     run_len.add_argument("--steps", type=int, default=None, help="rule steps to fly, then the end action")
-    run_len.add_argument("--duration", type=float, default=None, help="seconds to swarm, then the end action")
+    run_len.add_argument("--duration", type=float, default=None,
+                         help="seconds to swarm, then the end action (default: [run] duration_s)")
     p.add_argument("--seed", type=int, default=0, help="random seed; noise stream is agent_rng(seed, sysid)")
     p.add_argument("--record", default=None, metavar="DIR", help="flight record and tlog directory")
     p.add_argument("--log-format", choices=("text", "json"), default="text", help="stdout log format")
     p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink", help="MAVLink backend")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing key file (64 hex digits, 32 bytes or a passphrase; overrides "
+                        "[link] signing_key); pymavlink backend only")
     p.add_argument("--no-arm", action="store_true", help="attach to a vehicle already flying in GUIDED/OFFBOARD")
     p.add_argument("--wait-swarm", type=int, default=1, metavar="N",
                    help="at the layer, wait until N vehicles (self included) are ready before stepping")
     p.add_argument("--zenoh-config", default=None, metavar="PATH", help="Zenoh JSON5 config (overrides the TOML)")
+    # the field test's fault matrix (hidden)
+    p.add_argument("--fault-clock-offset-s", type=float, default=0.0, help=argparse.SUPPRESS)
+    p.add_argument("--fault-bus-rx-loss", type=float, default=0.0, help=argparse.SUPPRESS)
     p.set_defaults(run=run)
 
 
 def _check_args(args: argparse.Namespace) -> None:
     if not 1 <= args.sysid <= 255:
         raise UsageError(f"--sysid must be 1-255, got {args.sysid}")
-    if args.steps is None and args.duration is None:
-        raise UsageError("one of --steps or --duration is required")
+    if not math.isfinite(args.fault_clock_offset_s):
+        raise UsageError(f"--fault-clock-offset-s must be finite, got {args.fault_clock_offset_s}")
+    if not (math.isfinite(args.fault_bus_rx_loss) and 0.0 <= args.fault_bus_rx_loss <= 1.0):
+        raise UsageError(f"--fault-bus-rx-loss must be within [0, 1], got {args.fault_bus_rx_loss}")
     if args.steps is not None and args.steps < 1:
         raise UsageError(f"--steps must be >= 1, got {args.steps}")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
@@ -122,6 +144,14 @@ class LogEmitter:
             return f"{head} FAILSAFE {e['kind']}{detail}: {e['action']}"
         if kind == "exit":
             return f"{head} exit {e['code']}: {e['reason']}"
+        if kind == "waiting":
+            says = f" (autopilot: {e['autopilot']})" if e.get("autopilot") else ""
+            return f"{head} {e['phase']}: waiting for {', '.join(e['for'])}{says}"
+        if kind == "autopilot":
+            return f"{head} autopilot says: {e['text']}"
+        if kind == "operator":
+            verdict = "accepted" if e["accepted"] else "refused"
+            return f"{head} operator {e['kind']} {verdict} in {e['phase']}: {e['detail']}"
         rest = {k: v for k, v in e.items() if k not in ("t", "sysid", "event")}
         return f"{head} {kind}: {rest.get('message', rest)}"
 
@@ -146,9 +176,28 @@ def run(args: argparse.Namespace) -> int:
     from shiner_uav.agent.config import load_agent_config
 
     cfg = load_agent_config(args.config or (config_dir() / DEFAULT_CONFIG))
+    args.signing_key_bytes = _signing_key(args, cfg)
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
                         format=f"agent {args.sysid} %(levelname)s %(name)s: %(message)s")
     return asyncio.run(_main(args, cfg))
+
+
+def _signing_key(args: argparse.Namespace, cfg: Any) -> bytes | None:
+    """The MAVLink 2 signing key (flag, else config), read now; one-line errors naming the source."""
+    path, source = (args.signing_key, "--signing-key") if args.signing_key else (cfg.link.signing_key, "[link] signing_key")
+    if not path:
+        return None
+    if args.backend == "mavsdk":
+        raise UsageError(f"{source}: the mavsdk backend cannot sign MAVLink; use --backend pymavlink")
+    from shiner_uav.link.base import LinkError
+    from shiner_uav.link.pymavlink_link import load_signing_key
+
+    try:
+        return load_signing_key(path)
+    except OSError as exc:
+        raise UsageError(f"{source} {path}: cannot read: {exc.strerror or exc}") from None
+    except LinkError as exc:
+        raise UsageError(f"{source}: {exc}") from None
 
 
 async def _main(args: argparse.Namespace, cfg: Any) -> int:
@@ -171,7 +220,8 @@ async def _main(args: argparse.Namespace, cfg: Any) -> int:
     recorder = FlightRecorder(args.record, args.sysid) if args.record else None
     tlog = FlightRecorder.tlog_path(args.record, args.sysid) if args.record else None
     try:
-        link = open_link(args.backend, args.connect, args.sysid, clock, spec, tlog)
+        extra = {"signing_key": args.signing_key_bytes} if args.signing_key_bytes is not None else {}
+        link = open_link(args.backend, args.connect, args.sysid, clock, spec, tlog, **extra)
     except (LinkError, ValueError) as exc:
         raise UsageError(f"--connect/--backend: {exc}") from None
     except ImportError as exc:
@@ -182,10 +232,13 @@ async def _main(args: argparse.Namespace, cfg: Any) -> int:
     except BusError as exc:
         raise ConfigError(f"zenoh: {exc}") from None
     local = LocalSensor(s, clock) if s.source in ("file", "command") else None
+    offset_s = args.fault_clock_offset_s
+    unix_time = (lambda: time.time() + offset_s) if offset_s else time.time
     runner = AgentRunner(cfg, args.sysid, link, bus, clock, seed=args.seed, steps=args.steps,
                          duration_s=args.duration, no_arm=args.no_arm, wait_swarm=args.wait_swarm,
                          emit=LogEmitter(args.sysid, args.log_format), recorder=recorder,
-                         local_sensor=local)
+                         local_sensor=local, go_now=args.go == "now", unix_time=unix_time,
+                         rx_loss=args.fault_bus_rx_loss)
     # everything long-lived exists now: keep it out of the collector's sweeps (fewer, shorter
     # pauses in the 10 Hz loop)
     gc.collect()

@@ -7,6 +7,8 @@ import sys
 
 import pytest
 
+from shiner_uav.config import config_dir
+
 BASE = ["--sysid", "3", "--connect", "udpout:127.0.0.1:17990", "--steps", "3"]
 
 
@@ -20,7 +22,11 @@ def _agent(*args: str) -> subprocess.CompletedProcess:
     (["--sysid", "x", "--connect", "udpout:127.0.0.1:17990", "--steps", "3"], "--sysid"),
     (["--sysid", "3", "--connect", "carrier-pigeon", "--steps", "3"], "--connect"),
     (["--sysid", "3", "--connect", "udpout:127.0.0.1:99999", "--steps", "3"], "--connect"),
-    (["--sysid", "3", "--connect", "udpout:127.0.0.1:17990"], "--steps or --duration"),
+    ([*BASE, "--go", "later"], "--go"),
+    ([*BASE, "--fault-bus-rx-loss", "1.5"], "--fault-bus-rx-loss"),
+    ([*BASE, "--fault-clock-offset-s", "nan"], "--fault-clock-offset-s"),
+    ([*BASE, "--backend", "mavsdk", "--signing-key", "/nonexistent/key"], "mavsdk backend cannot sign"),
+    ([*BASE, "--signing-key", "/nonexistent/key"], "--signing-key /nonexistent/key: cannot read"),
     ([*BASE, "--duration", "5"], "--duration"),
     ([*BASE, "--log-format", "xml"], "--log-format"),
     ([*BASE, "--backend", "dronekit"], "--backend"),
@@ -61,5 +67,32 @@ def test_systemd_unit_template_runs_the_agent_per_sysid():
     text = (config_dir() / "systemd" / "shiner-uav-agent@.service").read_text()
     assert "--sysid %i" in text and "shiner-uav agent" in text.replace("/opt/shiner-uav/venv/bin/", "")
     assert "Restart=on-failure" in text and "StandardOutput=journal" in text
-    assert "RestartPreventExitStatus=2 3 4 5" in text  # never take off again after a failsafe landing
+    assert "RestartPreventExitStatus=2 3 4 5 6 130" in text  # never take off again after a failsafe landing
     assert "--log-format json" in text
+    # it never takes off without the operator's go: `--go operator` comes last, after $SHINER_EXTRA
+    lines = text[text.index("ExecStart="):].splitlines()
+    end = next(i for i, line in enumerate(lines) if not line.rstrip().endswith("\\"))
+    exec_start = " ".join(line.rstrip(" \\").strip() for line in lines[:end + 1])
+    assert exec_start.endswith("$SHINER_EXTRA --go operator") and "--go now" not in exec_start
+
+
+def test_help_documents_every_exit_status_and_hides_the_fault_flags():
+    res = _agent("--help")
+    assert res.returncode == 0
+    for code in ("0 end action", "1 could not", "2 bad flag", "3 a pilot", "4 a failsafe", "5 autopilot",
+                 "6 refused by a hard limit", "130 a second signal"):
+        assert code in " ".join(res.stdout.split()), code
+    assert "--go {operator,now}" in res.stdout and "--signing-key" in res.stdout
+    assert "--fault" not in res.stdout
+
+
+def test_mavsdk_backend_refuses_a_signing_key_from_the_config(tmp_path):
+    key = tmp_path / "mavlink.key"
+    key.write_text("00" * 32)
+    text = (config_dir() / "agent.toml").read_text().replace('signing_key = ""', f'signing_key = "{key}"')
+    cfg = tmp_path / "agent.toml"
+    cfg.write_text(text)
+    res = _agent(*BASE, "--config", str(cfg), "--backend", "mavsdk")
+    assert res.returncode == 2
+    assert res.stderr.strip() == ("shiner-uav agent: error: [link] signing_key: the mavsdk backend cannot sign "
+                                  "MAVLink; use --backend pymavlink")

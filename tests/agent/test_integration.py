@@ -35,6 +35,9 @@ def _config(tmp_path: Path, **sections: dict) -> Path:
     from shiner_uav.agent.config import agent_config_from_dict
 
     table, _ = load_toml(config_dir() / "agent.toml", "agent")
+    lat, lon, alt = (float(x) for x in ORIGIN.split(","))
+    table["reference"] = {"lat_deg": lat, "lon_deg": lon, "alt_m": alt}
+    # low layers for quick flights (a test rig, not separation a real swarm could rely on)
     table["layer"].update({"base_m": 3.0, "spacing_m": 1.0, "tolerance_m": 0.5})
     table["timeouts"].update({"wait_swarm_s": 30.0})
     for name, values in sections.items():
@@ -78,6 +81,8 @@ class Procs:
               kind: str = "udpout") -> "Agent":
         args = [*AGENT, "--sysid", str(sysid), "--connect", f"{kind}:127.0.0.1:{port}", "--config", str(cfg),
                 "--swarm", swarm, "--seed", "3", "--record", str(record), "--log-format", "json", *extra]
+        if "--go" not in extra:
+            args += ["--go", "now"]
         proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.procs.append(proc)
         return Agent(proc)
@@ -233,12 +238,12 @@ def test_three_vehicles_fly_from_the_ground_to_landing(procs, tmp_path):
     for i in (1, 2, 3):
         mine = [e["event"] for e in events if e["sysid"] == i]
         assert "takeoff" in mine and "land" in mine and mine[-1] == "disarm"
-    # separated vertically while swarming: each at its own layer (3 + i m)
+    # separated vertically while swarming: each at its own layer (3 + (i - 1) m)
     with (tmp_path / "truth.csv").open() as fh:
         rows = [r for r in csv.DictReader(fh) if r["mode"] == "GUIDED"]
     for i in (1, 2, 3):
         alts = [-float(r["down_m"]) for r in rows if int(r["sysid"]) == i]
-        assert abs(max(alts) - (3.0 + i)) < 1.0
+        assert abs(max(alts) - (3.0 + (i - 1))) < 1.0
 
 
 # Each failsafe test runs one (backend, autopilot) pair by default; SHINER_AGENT_MATRIX=1 runs all four.
