@@ -43,6 +43,7 @@ from shiner_uav.agent.actions import (  # re-exported: the lifecycle's whole voc
 )
 from shiner_uav.agent.hard_limits import ceiling_problem, layer_warning
 from shiner_uav.agent.operator import OperatorCommands
+from shiner_uav.link.base import VehicleState
 
 __all__ = [
     "EXIT_ERROR", "EXIT_FAILSAFE", "EXIT_HEARTBEAT", "EXIT_LIMIT", "EXIT_OK", "EXIT_PILOT", "EXIT_SIGNAL_TWICE",
@@ -95,11 +96,15 @@ class Lifecycle(OperatorCommands):
         getattr(self, f"_tick_{self.phase.value}")(t, out)
         return out
 
-    def command_done(self, command_id: int, error: str | None, now_s: float) -> list[Action]:
-        """The runner finished a command: error is None on success, else a one-line reason."""
+    def command_done(self, command_id: int, error: str | None, now_s: float,
+                     vehicle: VehicleState | None = None) -> list[Action]:
+        """The runner finished a command: error is None on success, else a one-line reason;
+        vehicle: the state at that moment (a refusal's STATUSTEXT often arrives with the ACK)."""
         out: list[Action] = []
         if self._pending is None or self._pending.command.id != command_id or self.exit is not None:
             return out  # a result for a command the machine no longer waits for
+        if vehicle is not None:
+            self._vehicle = vehicle
         name = self._pending.command.name
         self._pending = None
         if error is None:

@@ -330,7 +330,7 @@ class AgentRunner:
             text = str(exc).splitlines()[0] if str(exc) else ""
             error = text if isinstance(exc, LinkError) else f"{type(exc).__name__}: {text}".rstrip(": ")
         if self._exit is None:
-            await self._handle(self.lifecycle.command_done(cmd.id, error, self.clock.now()))
+            await self._handle(self.lifecycle.command_done(cmd.id, error, self.clock.now(), self.vehicle_state()))
 
     # ------------------------------------------------------------------ outputs
 

@@ -41,7 +41,8 @@ class FakeLink:
                  brightness: Callable[[np.ndarray], float] | None = None,
                  armed: bool = False, mode: str | None = None, guid_timeout_s: float = 3.0,
                  climb_mps: float = 3.0, gps_fix: int = 3, boot_scale: float | None = None,
-                 disarm_delay_s: float | None = None, system_time: bool = True) -> None:
+                 disarm_delay_s: float | None = None, system_time: bool = True, report_ekf: bool = True,
+                 arm_after_ekf_s: float = 0.0) -> None:
         self.clock = clock
         self.ref = ref
         self.autopilot = autopilot
@@ -79,7 +80,9 @@ class FakeLink:
         self.gps_lost = False
         self.disarm_delay_s = disarm_delay_s  # ArduPilot DISARM_DELAY: armed on the ground, no take-off
         self.system_time = system_time  # SYSTEM_TIME with the true unix time (GPS time)
-        self.command_latency_s: dict[str, float] = {}  # command name -> seconds until its answer
+        self.command_latency_s: dict[str, list[float]] = {}  # command name -> seconds until each answer
+        self.report_ekf = report_ekf  # False: an autopilot that sends no EKF report
+        self.arm_after_ekf_s = arm_after_ekf_s  # real ArduPilot arms 1-4 s after "EKF3 IMU0 is using GPS"
         self.armed_on_ground_s: float | None = None
         self.statustexts: list[tuple[float, str]] = []
         self.auto_disarms = 0
@@ -106,7 +109,9 @@ class FakeLink:
         return 0x00af if self.gps_lost else 0x033f
 
     def ready_to_arm(self) -> bool:
-        return self.ekf_flags() & 0x10 != 0 and self.boot_s() >= BOOT_PREARM_S
+        boot = self.boot_s()
+        return (self.ekf_flags() & 0x10 != 0 and boot >= BOOT_PREARM_S
+                and (self.boot_scale is None or boot >= BOOT_EKF_GPS_S + self.arm_after_ekf_s))
 
     def statustext(self, text: str) -> None:
         self.statustexts.append((self.clock.now(), text))
@@ -197,7 +202,7 @@ class FakeLink:
         return VehicleState(
             heartbeat_time_s=self._hb_time, autopilot=self.autopilot, mode=self.mode, armed=self.armed,
             in_air=self.in_air, gps_fix_type=fix, gps_satellites=12 if fix >= 3 else 0, gps_time_s=now,
-            ekf_flags=self.ekf_flags(), ekf_time_s=now,
+            ekf_flags=self.ekf_flags() if self.report_ekf else None, ekf_time_s=now if self.report_ekf else None,
             prearm_ok=boot >= BOOT_PREARM_S and not self.gps_lost, sys_status_time_s=now,
             statustext=text, statustext_time_s=text_t,
             arming_text=arming[-1][1] if arming else "", arming_text_time_s=arming[-1][0] if arming else None,
@@ -214,7 +219,7 @@ class FakeLink:
         self.commands.append((name, arg))
         await asyncio.sleep(0)
         if self.command_latency_s.get(name):
-            await self.clock.sleep(self.command_latency_s[name])  # a slow ACK (CPU-starved autopilot link)
+            await self.clock.sleep(self.command_latency_s[name].pop(0))  # a slow ACK (a CPU-starved link)
             self._advance()
         if self.silent:
             raise CommandRejected(0, -1, f"{name}: no answer")
