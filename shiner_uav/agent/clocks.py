@@ -18,6 +18,17 @@ class ClockOffset:
 
     def __init__(self, samples: int = 9) -> None:
         self._diffs: deque[float] = deque(maxlen=samples)
+        self._last_rx_s: float | None = None
+
+    def offer_report(self, autopilot_unix_s: float | None, rx_s: float | None, local_unix_now_s: float,
+                     mono_now_s: float) -> bool:
+        """A vehicle state's SYSTEM_TIME (its unix time and monotonic receipt), once per report;
+        True if it was a new sample."""
+        if autopilot_unix_s is None or rx_s is None or rx_s == self._last_rx_s:
+            return False
+        self._last_rx_s = rx_s
+        self.offer(autopilot_unix_s, local_unix_now_s - (mono_now_s - rx_s))
+        return True
 
     def offer(self, autopilot_unix_s: float, local_unix_s: float) -> None:
         """One SYSTEM_TIME: the autopilot's unix time and the companion's unix time at its receipt."""

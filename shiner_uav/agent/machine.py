@@ -97,6 +97,11 @@ class LifecycleState:
         return self.cfg.layer.altitude_m(self.sysid)
 
     @property
+    def failsafe_kind(self) -> str:
+        """The failsafe the vehicle is in (heartbeat_lost, pilot_mode_change, autopilot_failsafe), or ""."""
+        return self._failsafe_kind if self.phase is Phase.FAILSAFE else ""
+
+    @property
     def holding_for(self) -> list[str]:
         """Why the vehicle holds (operator, position_stale, gps_lost, sensor_stale), if it does."""
         return [kind for kind, _ in self._hold.values()] if self.phase is Phase.HOLD else []

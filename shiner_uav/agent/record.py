@@ -58,6 +58,26 @@ class FlightRecorder:
             self._fh = None
 
 
+def step_entry(k: int, t_s: float, unix_s: float, own: tuple[float, float, float], state: Any, brightness: float,
+               fresh: list[Any], result: Any, noise: Noise, sent: tuple[float, float, float] | None,
+               compute_s: float, miss: bool) -> dict[str, Any]:
+    """One step line: own state, the neighbours offered (and which were used), the draws, the setpoint."""
+    return {
+        "k": k, "t_s": t_s, "unix_s": unix_s,
+        "own": {"north_m": own[0], "east_m": own[1], "down_m": own[2], "lat_deg": state.lat_deg,
+                "lon_deg": state.lon_deg, "alt_amsl_m": state.alt_amsl_m, "relative_alt_m": state.relative_alt_m,
+                "vn_mps": state.vn_mps, "ve_mps": state.ve_mps, "vd_mps": state.vd_mps, "mode": state.mode,
+                "position_time_s": state.position_time_s},
+        "sensor_value": state.sensor_value, "brightness": brightness,
+        "neighbours": [{"sysid": n.sysid, "north_m": n.north_m, "east_m": n.east_m, "age_s": n.age_s, "seq": n.seq,
+                        "used": bool(u)} for n, u in zip(fresh, result.used_mask)],
+        "noise": {"speed": noise.speed[0].tolist(), "heading": noise.heading[0].tolist()},
+        "displacement_m": result.displacement_ne_m.tolist(),
+        "setpoint_ned_mps": list(sent or (0.0, 0.0, 0.0)),
+        "compute_s": compute_s, "deadline_miss": miss,
+    }
+
+
 def read_record(path: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """(header, step entries) of a flight record file."""
     header: dict[str, Any] | None = None

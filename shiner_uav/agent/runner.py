@@ -18,7 +18,6 @@ import asyncio
 import dataclasses
 import math
 import time
-from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
@@ -27,7 +26,9 @@ from shiner_uav.agent.clocks import ClockOffset
 from shiner_uav.agent.config import AgentConfig
 from shiner_uav.agent.controller import BrightnessMap, Fence, layer_vertical_mps, own_ned_m, step_setpoint
 from shiner_uav.agent.lifecycle import Command, Exit, Lifecycle, Log, Phase, Step, Tick
-from shiner_uav.agent.record import FlightRecorder
+from shiner_uav.agent.readiness import ReadyTimes
+from shiner_uav.agent.record import FlightRecorder, step_entry
+from shiner_uav.agent.status import OperatorAck, status_snapshot
 from shiner_uav.agent.sensor import LocalSensor
 from shiner_uav.bus.base import Bus, BusError
 from shiner_uav.bus.neighbours import NeighbourTable
@@ -41,15 +42,6 @@ from shiner_uav.link.base import LinkError, VehicleLink, VehicleState
 Emit = Callable[[dict[str, Any]], None]
 _READY_STATES = frozenset({FlightState.READY, FlightState.SWARMING})
 _CLOCK_OFFSET_LOG_S = 1.0  # a companion clock further off GPS time than this is logged
-
-
-@dataclass(frozen=True)
-class OperatorAck:
-    """What to acknowledge for an operator's command: accepted, a one-line detail, the phase after it."""
-
-    accepted: bool
-    detail: str
-    phase: str
 
 
 class AgentRunner:
@@ -96,14 +88,13 @@ class AgentRunner:
         self.lifecycle = Lifecycle(cfg, sysid, steps=steps, duration_s=duration_s, no_arm=no_arm,
                                    wait_swarm=wait_swarm, go_now=go_now)
         self.clock_offset = ClockOffset()
-        self._offset_rx_s: float | None = None
         self._offset_logged = False
         self._statustext_s: float | None = None
         if not 0.0 <= rx_loss <= 1.0:
             raise ValueError(f"rx_loss must be within [0, 1], got {rx_loss}")
         self.rx_loss = rx_loss
         self._rx_rng = np.random.default_rng([seed, sysid, 0x5EED])  # never the rule's noise stream
-        self._ready_first_s: dict[int, float] = {}
+        self.ready_times = ReadyTimes(sysid)
         self.steps = steps
         self.resend_period_s = 1.0 / cfg.setpoint.resend_hz
         self.publish_period_s = 1.0 / cfg.bus.publish_rate_hz
@@ -131,22 +122,7 @@ class AgentRunner:
             sysid = sysid_from_key(key)
             latest = self.table.latest(sysid)
             if latest is not None:
-                self._note_ready(sysid, latest[0].flight_state in _READY_STATES, now)
-
-    def _note_ready(self, sysid: int, ready: bool, now_s: float) -> None:
-        """Remember when each vehicle (self included) first published READY / SWARMING."""
-        if not ready:
-            self._ready_first_s.pop(sysid, None)
-        else:
-            self._ready_first_s.setdefault(sysid, now_s)
-
-    def _ready_since_s(self, now_s: float) -> float | None:
-        """When the wait_swarm-th vehicle of those ready now first published READY (None: too few)."""
-        ready = {n.sysid for n in self.table.fresh(now_s) if n.flight_state in _READY_STATES}
-        times = sorted([t for sysid, t in self._ready_first_s.items() if sysid in ready]
-                       + [self._ready_first_s.get(self.sysid, now_s)])  # own READY goes out now
-        n = self.lifecycle.wait_swarm
-        return times[n - 1] if len(times) >= n else None
+                self.ready_times.note(sysid, latest[0].flight_state in _READY_STATES, now)
 
     @property
     def ref(self) -> GeoPoint | None:
@@ -159,12 +135,9 @@ class AgentRunner:
 
     def _track_clock(self, state: VehicleState) -> None:
         """Feed each new SYSTEM_TIME to the offset estimate; log a large offset once."""
-        rx = state.system_time_rx_s
-        if rx is None or state.system_time_unix_s is None or rx == self._offset_rx_s:
+        if not self.clock_offset.offer_report(state.system_time_unix_s, state.system_time_rx_s, self.unix_time(),
+                                              self.clock.now()):
             return
-        self._offset_rx_s = rx
-        local_at_rx = self.unix_time() - (self.clock.now() - rx)
-        self.clock_offset.offer(state.system_time_unix_s, local_at_rx)
         offset = self.clock_offset.offset_s
         if offset is not None and abs(offset) > _CLOCK_OFFSET_LOG_S and not self._offset_logged:
             self._offset_logged = True
@@ -192,22 +165,8 @@ class AgentRunner:
         return OperatorAck(accepted, detail, self.lifecycle.phase.value)
 
     def status(self) -> dict[str, Any]:
-        """A snapshot for `swarm status`: phase, position, battery, neighbours, failsafes, clock."""
-        state = self.vehicle_state()
-        now = self.clock.now()
-        own = self._own_ned(state)
-        lc = self.lifecycle
-        hb = state.heartbeat_time_s
-        return {
-            "sysid": self.sysid, "phase": lc.phase.value, "flight_state": lc.flight_state.name,
-            "lat_deg": state.lat_deg, "lon_deg": state.lon_deg, "relative_alt_m": state.relative_alt_m,
-            "north_m": own[0] if own else None, "east_m": own[1] if own else None,
-            "battery_pct": state.battery_remaining_pct, "neighbours": self.table.count_fresh(now),
-            "autopilot_heard_s": None if hb is None else now - hb,
-            "failsafe": lc._failsafe_kind if lc.phase is Phase.FAILSAFE else "", "holding_for": lc.holding_for,
-            "waiting_for": list(lc.waiting_for), "clock_offset_s": self.clock_offset.offset_s,
-            "reference_source": lc.reference_source, "steps": lc.steps_done,
-        }
+        """A snapshot for `swarm status` (see status.status_snapshot)."""
+        return status_snapshot(self)
 
     def request_stop(self, signame: str = "SIGTERM") -> None:
         """Called from a signal handler: handled at the next tick."""
@@ -224,6 +183,7 @@ class AgentRunner:
     def stats(self) -> dict[str, Any]:
         """Counters of the link, the bus, the neighbour table and the loop (a "stats" event)."""
         return {"event": "stats", "link": dict(getattr(self.link, "counters", {})),
+                "transport": dict(getattr(self.link, "transport_counters", {})),
                 "bus": dict(getattr(self.bus, "counters", {})), "neighbours": dict(self.table.counters),
                 "agent": dict(self.counters)}
 
@@ -268,8 +228,9 @@ class AgentRunner:
         state = self.vehicle_state()
         self._track_clock(state)
         self._track_statustext(state)
-        ready = 1 + self.table.count_fresh(now, _READY_STATES)
-        actions = self.lifecycle.tick(Tick(now, self.swarm_unix(), state, ready, self._ready_since_s(now)))
+        ready_ids = [n.sysid for n in self.table.fresh(now) if n.flight_state in _READY_STATES]
+        since = self.ready_times.since_s(ready_ids, self.lifecycle.wait_swarm, now)
+        actions = self.lifecycle.tick(Tick(now, self.swarm_unix(), state, 1 + len(ready_ids), since))
         await self._handle(actions)
         if self._exit is not None:
             return
@@ -334,7 +295,7 @@ class AgentRunner:
 
     # ------------------------------------------------------------------ outputs
 
-    def _own_ned(self, state: VehicleState) -> tuple[float, float, float] | None:
+    def own_ned(self, state: VehicleState) -> tuple[float, float, float] | None:
         ref = self.ref
         if ref is None or not all(map(math.isfinite, (state.lat_deg, state.lon_deg, state.alt_amsl_m))):
             return None
@@ -362,7 +323,7 @@ class AgentRunner:
         self._next_send_s = _next_slot(self._next_send_s, self.resend_period_s, now)
 
     def _publish(self, state: VehicleState) -> None:
-        own = self._own_ned(state)
+        own = self.own_ned(state)
         if own is None:
             return
         sensor = state.sensor_value if state.sensor_value is not None and math.isfinite(state.sensor_value) else None
@@ -370,7 +331,7 @@ class AgentRunner:
                            state.vn_mps, state.ve_mps, state.vd_mps, sensor, self.lifecycle.flight_state)
         try:
             self.bus.publish(encode_state(msg))
-            self._note_ready(self.sysid, msg.flight_state in _READY_STATES, self.clock.now())
+            self.ready_times.note(self.sysid, msg.flight_state in _READY_STATES, self.clock.now())
             self._seq += 1
             self.counters["published"] += 1
         except BusError:
@@ -384,7 +345,7 @@ class AgentRunner:
         t0 = time.perf_counter()
         now = self.clock.now()
         state = self.vehicle_state()
-        own = self._own_ned(state)
+        own = self.own_ned(state)
         noise = draw_noise(self.rng, 1)  # exactly once per step, used or not
         if own is None or state.sensor_value is None:  # the lifecycle holds before this can happen
             self.rule_v_ne = np.zeros(2)
@@ -413,20 +374,8 @@ class AgentRunner:
                    "east_m": round(own[1], 3), "brightness": brightness, "neighbours": len(used),
                    "neighbour_age_s": ages, "compute_s": compute_s, "deadline_miss": miss})
         if self.recorder is not None:
-            self.recorder.step({
-                "k": step.k, "t_s": now, "unix_s": self.swarm_unix(),
-                "own": {"north_m": own[0], "east_m": own[1], "down_m": own[2], "lat_deg": state.lat_deg,
-                        "lon_deg": state.lon_deg, "alt_amsl_m": state.alt_amsl_m,
-                        "relative_alt_m": state.relative_alt_m, "vn_mps": state.vn_mps, "ve_mps": state.ve_mps,
-                        "vd_mps": state.vd_mps, "mode": state.mode, "position_time_s": state.position_time_s},
-                "sensor_value": state.sensor_value, "brightness": brightness,
-                "neighbours": [{"sysid": n.sysid, "north_m": n.north_m, "east_m": n.east_m, "age_s": n.age_s,
-                                "seq": n.seq, "used": bool(u)} for n, u in zip(fresh, result.used_mask)],
-                "noise": {"speed": noise.speed[0].tolist(), "heading": noise.heading[0].tolist()},
-                "displacement_m": result.displacement_ne_m.tolist(),
-                "setpoint_ned_mps": list(self.last_sent or (0.0, 0.0, 0.0)),
-                "compute_s": compute_s, "deadline_miss": miss,
-            })
+            self.recorder.step(step_entry(step.k, now, self.swarm_unix(), own, state, brightness, fresh, result, noise,
+                                          self.last_sent, compute_s, miss))
 
     async def _shutdown(self) -> None:
         for task in list(self._tasks):
@@ -458,4 +407,4 @@ def _next_slot(previous_s: float, period_s: float, now_s: float) -> float:
     return nxt
 
 
-__all__ = ["AgentRunner", "Phase"]
+__all__ = ["AgentRunner", "OperatorAck", "Phase"]

@@ -166,6 +166,11 @@ class LinkResources:
             self._tlog = None
         self._waiters.cancel_all()
 
+    @property
+    def transport_counters(self) -> dict[str, int]:
+        """The byte transport's own counters (serial: errors, reopens, partial writes), if it keeps any."""
+        return dict(getattr(self._transport, "counters", None) or {})
+
     async def __aenter__(self):
         await self.open()  # type: ignore[attr-defined]
         return self

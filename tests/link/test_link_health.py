@@ -1,0 +1,83 @@
+"""Both backends read what the autopilot says about its estimate (a fake ArduPilot / PX4 cold
+boot over real UDP, 10x faster): GPS fix and satellites, EKF_STATUS_REPORT / ESTIMATOR_STATUS
+flags, the SYS_STATUS pre-arm bit, lat = lon = 0 before the origin, STATUSTEXT with the arming
+refusal, SYSTEM_TIME; and a GPS loss whose GLOBAL_POSITION_INT keeps coming, frozen."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from shiner_uav.agent.health import GPS_LOST, ground_missing, judge_position
+from shiner_uav.clock import MonotonicClock
+from shiner_uav.link import CommandRejected, SensorSpec, open_link
+
+from ..agent.conftest import base_config
+from .fake_autopilot import BOOT_EKF_GPS_S, FakeAutopilot, FakeConfig
+
+SCALE = 0.1  # the ArduCopter cold boot in a tenth of the time: EKF using GPS at 4 s
+
+
+def run(coro, timeout_s: float = 60.0):
+    return asyncio.run(asyncio.wait_for(coro, timeout_s))
+
+
+@pytest.mark.parametrize("backend,flavour", [("pymavlink", "ardupilot"), ("mavsdk", "ardupilot"),
+                                             ("pymavlink", "px4"), ("mavsdk", "px4")])
+def test_cold_boot_health_reports_reach_the_vehicle_state(udp_port, backend, flavour):
+    cfg = base_config()
+
+    async def main():
+        fake = await FakeAutopilot(udp_port, FakeConfig(flavour=flavour, boot_scale=SCALE)).start()
+        link = open_link(backend, f"udpout:127.0.0.1:{udp_port}", 1, MonotonicClock(), SensorSpec(), None,
+                         stream_timeout_s=2.0)
+        await link.open()
+        try:
+            await link.wait_heartbeat(10.0)
+            await link.request_streams(10.0, 2.0)
+            estimator = mavlink2.MAVLINK_MSG_ID_ESTIMATOR_STATUS if flavour == "px4" else \
+                mavlink2.MAVLINK_MSG_ID_EKF_STATUS_REPORT
+            assert fake.intervals[estimator] == pytest.approx(0.5)  # at the status rate
+            assert fake.intervals[mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] == pytest.approx(0.1)
+            assert fake.intervals[mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME] == pytest.approx(0.5)
+            seen: list = []
+            refused = None
+            while fake.boot_s() < BOOT_EKF_GPS_S + 5:
+                s = link.state()
+                seen.append((fake.boot_s(), s, MonotonicClock().now()))
+                if refused is None and s.prearm_ok and not fake.ready_to_arm():
+                    with pytest.raises(CommandRejected) as exc:  # healthy pre-arm bit, EKF not ready yet
+                        await link.arm()
+                    refused = exc.value
+                await asyncio.sleep(0.1)
+            early = [(s, mono) for t, s, mono in seen if 0.5 < t < 8.0 and s.position_time_s is not None]
+            assert early and all(s.lat_deg == 0.0 and s.lon_deg == 0.0 and s.gps_fix_type == 0 for s, _ in early)
+            assert all("position (lat = lon = 0: the EKF has no origin yet)" in ground_missing(s, mono, cfg)
+                       for s, mono in early)
+            assert any(s.ekf_flags == 0x00a7 for t, s, _ in seen if t < BOOT_EKF_GPS_S - 1)
+            assert all(s.prearm_ok is False for t, s, _ in seen if 1.0 < t < 20.0 and s.sys_status_time_s)
+            final = link.state()
+            assert final.gps_fix_type == 3 and final.gps_satellites == 12 and final.ekf_flags == 0x033f
+            assert final.prearm_ok is True and final.lat_deg == pytest.approx(47.397742)
+            assert final.system_time_unix_s is not None and abs(final.system_time_unix_s - time.time()) < 2.0
+            assert refused is not None and refused.result == mavlink2.MAV_RESULT_FAILED
+            assert final.arming_text == "PreArm: Need Position Estimate" and final.statustext
+            assert ground_missing(final, MonotonicClock().now(), cfg) == []
+            await link.arm()
+            assert link.state().armed
+            # GPS lost: the fix drops, the EKF loses its position, GLOBAL_POSITION_INT goes on, frozen
+            fake.gps_lost = True
+            await asyncio.sleep(1.5)
+            lost = link.state()
+            now = MonotonicClock().now()
+            assert now - lost.position_time_s < 0.5 and lost.gps_fix_type == 0
+            assert judge_position(lost, now, cfg).kind == GPS_LOST
+            assert lost.ekf_flags is not None and not lost.ekf_flags & 0x10
+        finally:
+            await link.close()
+            await fake.stop()
+
+    run(main())
