@@ -331,3 +331,63 @@ def test_px4_flight_with_the_mavsdk_backend(procs, tmp_path):
     assert modes[0] == "OFFBOARD" and "LAND" in modes
     assert [e["event"] for e in events if e["event"] in ("arm", "disarm")] == ["arm", "disarm"]
     assert not [e for e in events if e["event"] == "offboard_loss"]
+
+
+def test_signed_link_from_the_command_line_reaches_a_signed_mock(procs, tmp_path):
+    from pymavlink import mavutil
+
+    port = free_ports(1, 17700, 17900)
+    key = tmp_path / "mavlink.key"
+    key.write_text("a1" * 32 + "\n")
+    procs.mock(port, tmp_path, extra=("--signing-key", str(key)))
+    cfg = _config(tmp_path)
+    agent = procs.agent(1, port, cfg, f"it-{uuid.uuid4().hex[:8]}", tmp_path / "rec", "--signing-key", str(key),
+                        "--go", "operator")
+    agent.wait_for(lambda ev: "waiting_go" in [e.get("phase") for e in ev], 45)  # healthy: streams came
+    agent.proc.send_signal(signal.SIGTERM)
+    assert agent.wait(20) == 0
+    assert agent.of("exit")[-1]["reason"] == "SIGTERM before take-off"
+    log = mavutil.mavlink_connection(str(tmp_path / "rec" / "sysid-1.tlog"), robust_parsing=True)
+    ours = []
+    while (msg := log.recv_match(type=["HEARTBEAT", "COMMAND_LONG"])) is not None:
+        if msg.get_srcComponent() == 191:
+            ours.append(msg)
+    assert ours and all(m.get_header().incompat_flags & 0x01 for m in ours)  # everything the agent sent was signed
+
+
+def _mock_is_strict() -> bool:
+    """The strict mock (realistic cold boot, MOCK_BOOT_SCALE, a default sensor field) is a parallel
+    work package; until it is merged in, the done-when flight below cannot run."""
+    import mock_vehicle
+
+    root = Path(mock_vehicle.__file__).parent
+    return any("MOCK_BOOT_SCALE" in p.read_text(errors="replace") for p in root.rglob("*.py"))
+
+
+@pytest.mark.skipif(not _mock_is_strict(), reason="needs the strict mock-vehicle (MOCK_BOOT_SCALE, default field)")
+def test_defaults_meet_mock_vehicle_sysid_3_and_agent_go_now_fly_from_a_cold_boot(procs, tmp_path):
+    """`mock-vehicle --sysid 3` and `shiner-uav agent --sysid 3 --connect ... --go now`, on their
+    defaults (realistic ArduPilot cold boot, the mock's Canberra origin, no reference point in the
+    shipped agent.toml, the mock's default sensor field); only the port is not the default, and the
+    run is shortened with --duration (the default run length has a test of its own)."""
+    port = free_ports(1, 17500, 17700)
+    proc = subprocess.Popen([MOCK, "--sysid", "3", "--mavlink", f"udpin:127.0.0.1:{port}", "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    procs.procs.append(proc)
+    assert "ready" in (proc.stdout.readline() if proc.stdout else "")
+    args = [*AGENT, "--sysid", "3", "--connect", f"udpout:127.0.0.1:{port}", "--go", "now", "--log-format", "json",
+            "--duration", "10", "--swarm", f"it-{uuid.uuid4().hex[:8]}"]
+    agent = Agent(subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    procs.procs.append(agent.proc)
+    code = agent.wait(240)
+    assert code == 0, (agent.phases(), agent.of("exit"), agent.of("waiting")[-3:])
+    assert agent.phases() == FULL
+    said = " ".join(" ".join(w["for"]) for w in agent.of("waiting"))
+    assert "GPS 3D fix" in said and "EKF position" in said  # it waited for the boot, and said so
+    assert any(m["message"].startswith("no reference point configured: using this vehicle's home")
+               for m in agent.of("info"))
+    start = agent.events[0]["t"]
+    takeoff = next(e["t"] for e in agent.events if e.get("phase") == "takeoff")
+    assert takeoff - start > 30.0  # the realistic boot: EKF using GPS at ~40 s
+    steps = agent.of("step")
+    assert len(steps) >= 9 and max(s["brightness"] for s in steps) > 0.0

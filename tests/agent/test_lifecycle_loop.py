@@ -456,3 +456,15 @@ def test_an_unexpected_exception_in_a_command_is_a_failed_command_not_a_hang(har
         assert any("RuntimeError: backend bug" in e.get("message", "") for e in h.of(1, "info"))
 
     run_async(main())
+
+
+def test_without_steps_or_duration_the_configured_run_length_applies(harness):
+    async def main():
+        h = harness(base_config(run={"duration_s": 4.0}))
+        h.add(1, steps=None)
+        assert h.runners[1].lifecycle.duration_s == 4.0 and h.runners[1].lifecycle.steps is None
+        codes = await h.run_until_done(60)
+        assert codes == {1: EXIT_OK}
+        assert len(h.of(1, "step")) == 4  # steps at 0, 1, 2, 3 s of swarming, then the end action
+
+    run_async(main())
