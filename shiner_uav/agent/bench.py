@@ -39,8 +39,7 @@ def _exe(name: str) -> list[str]:
 def _bench_config(dt_s: float, path: Path) -> None:
     text = (config_dir() / "agent.toml").read_text()
     text = text.replace("dt_s = 1.0", f"dt_s = {dt_s}")
-    text = text.replace("lat_deg = 47.397742", f"lat_deg = {ORIGIN[0]}").replace(
-        "lon_deg = 8.545594", f"lon_deg = {ORIGIN[1]}")
+    text += f"\n[reference]\nlat_deg = {ORIGIN[0]}\nlon_deg = {ORIGIN[1]}\nalt_m = {ORIGIN[2]}\n"
     path.write_text(text)
 
 
@@ -119,7 +118,7 @@ def run_bench(duration_s: float = 30.0, dt_s: float = 0.5, port: int = 17900, ne
         pubs.start()
         cmd = [*_exe("shiner-uav"), "agent", "--sysid", "1", "--connect", f"udpout:127.0.0.1:{port}",
                "--config", str(cfg_path), "--swarm", swarm, "--duration", str(duration_s), "--seed", "1",
-               "--record", str(work), "--log-format", "json"]
+               "--record", str(work), "--log-format", "json", "--go", "now"]
         if zenoh_config is not None:
             cmd += ["--zenoh-config", str(zenoh_config)]
         agent = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
