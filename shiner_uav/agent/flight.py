@@ -284,6 +284,9 @@ class FlightPhases(GroundPhases):
             if self._failsafe_kind == "autopilot_failsafe":
                 self._finish(EXIT_FAILSAFE, f"the autopilot's failsafe ended the flight ({self._failsafe_detail}); "
                              f"vehicle disarmed in {v.mode}", out)
+            elif modes_match(self.flavour, self._control_mode(), v.mode):
+                # still in our own mode: nobody took control; the autopilot disarmed it on the ground
+                self._finish(EXIT_FAILSAFE, f"the autopilot disarmed the vehicle on the ground in {v.mode}", out)
             else:
                 self._finish(EXIT_PILOT, f"pilot took control; vehicle now disarmed in {v.mode}", out)
 
@@ -338,7 +341,14 @@ class FlightPhases(GroundPhases):
         out.append(Log({"event": "info", "message": "autopilot heartbeat back: streams requested"}))
         resume = self._resume or Phase.READY
         self._failsafe_kind = ""
-        if not v.armed and resume not in (Phase.ARMING,) and self._armed_seen:
+        if not v.armed and (resume is Phase.ARMING or (resume is Phase.TAKEOFF and v.in_air is not True)):
+            # back on the ground, disarmed (a rebooted autopilot is in its boot mode): start over
+            out.append(Log({"event": "info", "message": f"the autopilot came back disarmed in {v.mode} on the "
+                            "ground: taking control again once healthy"}))
+            self.in_control, self.setpoint, self._takeoff_sent = False, "none", False
+            self._enter(Phase.WAITING_HEALTHY, now_s, out)
+            return
+        if not v.armed and self._armed_seen:
             self._finish(EXIT_HEARTBEAT, f"the autopilot came back disarmed in {v.mode} after a heartbeat loss "
                          "(rebooted?)", out)
             return
@@ -346,7 +356,7 @@ class FlightPhases(GroundPhases):
             action, self._end_on_reconnect = self._end_on_reconnect, ""
             self._begin_end(action, EXIT_OK, f"operator {action}", now_s, out)
             return
-        if resume is Phase.ARMING:
+        if resume is Phase.ARMING:  # still in control, not armed yet: arm again
             self._enter(Phase.ARMING, now_s, out)
             self._next_try_s = now_s
             return

@@ -116,12 +116,31 @@ class FakeLink:
     def statustext(self, text: str) -> None:
         self.statustexts.append((self.clock.now(), text))
 
+    def reboot(self, silent_s: float = 4.0) -> None:
+        """The autopilot reboots: silent for silent_s, then back disarmed in its boot mode, on the
+        ground (a vehicle in the air falls), its boot timeline starting again."""
+        self._advance()
+        self.silent = True
+        self._reboot_at_s = self.clock.now() + silent_s
+
+    def _come_back(self) -> None:
+        self.silent = False
+        self._reboot_at_s = None
+        self.armed, self.in_air = False, False
+        self.mode = "HOLD" if self.autopilot == "px4" else "STABILIZE"
+        self.takeoff_target_down = None
+        self.pos[2] = self.home_down_m
+        self.vel[:] = 0.0
+        self.boot_t0 = self.clock.now()
+
     # -- physics -------------------------------------------------------------------
     def _flying(self) -> bool:
         return self.armed and self.in_air
 
     def _advance(self) -> None:
         now = self.clock.now()
+        if getattr(self, "_reboot_at_s", None) is not None and now >= self._reboot_at_s:
+            self._come_back()
         dt = now - self.t_last
         if dt <= 0:
             return

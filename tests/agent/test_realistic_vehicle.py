@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shiner_uav.agent.lifecycle import EXIT_FAILSAFE, EXIT_LIMIT, EXIT_OK
+from shiner_uav.agent.lifecycle import EXIT_FAILSAFE, EXIT_HEARTBEAT, EXIT_LIMIT, EXIT_OK
 
 from .conftest import base_config, run_async
 from .fakes import BOOT_EKF_GPS_S
@@ -156,6 +156,38 @@ def test_autopilot_reboot_on_the_ground_asks_for_the_streams_again(harness):
         assert len(link.stream_requests) == asked + 1
         assert h.runners[1].lifecycle.phase.value == "waiting_go"
         await h.stop()
+
+    run_async(main())
+
+
+def test_autopilot_reboot_mid_flight_ends_with_a_reason_not_a_pilot(harness):
+    async def main():
+        h = harness()
+        h.add(1, steps=50)
+        await h.run_until(lambda: len(h.of(1, "step")) >= 2, 60)
+        h.links[1].reboot(silent_s=5.0)
+        codes = await h.run_until_done(30)
+        assert codes == {1: EXIT_HEARTBEAT}
+        assert "came back disarmed in STABILIZE after a heartbeat loss (rebooted?)" in h.of(1, "exit")[0]["reason"]
+        assert not [f for f in h.of(1, "failsafe") if f["kind"] == "pilot_mode_change"]
+
+    run_async(main())
+
+
+def test_autopilot_reboot_while_arming_starts_over_and_flies(harness):
+    async def main():
+        h = harness()
+        h.add(1, steps=2, boot_scale=0.1)  # a cold boot in a tenth of the time
+        link = h.links[1]
+        link.command_latency_s["arm"] = [2.0]
+        await h.run_until(lambda: h.runners[1].lifecycle.phase.value == "arming", 30)
+        link.reboot(silent_s=4.0)
+        codes = await h.run_until_done(60)
+        assert codes == {1: EXIT_OK}
+        phases = h.phases(1)
+        assert phases[phases.index("failsafe"):phases.index("failsafe") + 3] == \
+            ["failsafe", "waiting_healthy", "taking_control"]
+        assert any("came back disarmed in STABILIZE on the ground" in e["message"] for e in h.of(1, "info"))
 
     run_async(main())
 
