@@ -16,6 +16,8 @@ import time
 import uuid
 from pathlib import Path
 
+import pytest
+
 from .test_integration import AGENT, Agent, _config, free_ports, procs  # noqa: F401 (procs is a fixture)
 
 
@@ -76,7 +78,9 @@ class PtyRelay(threading.Thread):
         self.sock.close()
 
 
-def test_serial_flight_survives_the_cable_pulled_and_plugged_back_mid_flight(procs, tmp_path):  # noqa: F811
+# pymavlink by default; SHINER_AGENT_MATRIX=1 also flies the mavsdk backend (through our own serial transport)
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"] if os.environ.get("SHINER_AGENT_MATRIX") else ["pymavlink"])
+def test_serial_flight_survives_the_cable_pulled_and_plugged_back_mid_flight(procs, tmp_path, backend):  # noqa: F811
     port = free_ports(1, 17900, 17990)
     procs.mock(port, tmp_path)
     relay = PtyRelay(tmp_path / "ttyACM-fc", port)
@@ -85,7 +89,7 @@ def test_serial_flight_survives_the_cable_pulled_and_plugged_back_mid_flight(pro
         cfg = _config(tmp_path)
         args = [*AGENT, "--sysid", "1", "--connect", f"{relay.path},115200", "--config", str(cfg),
                 "--swarm", f"it-{uuid.uuid4().hex[:8]}", "--steps", "14", "--record", str(tmp_path / "rec"),
-                "--log-format", "json", "--go", "now"]
+                "--log-format", "json", "--go", "now", "--backend", backend]
         proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         procs.procs.append(proc)
         agent = Agent(proc)
