@@ -121,7 +121,8 @@ class LifecycleState:
             out.append(Log({"event": "phase", "phase": phase.value}))
         self.phase = phase
         self._since_s = now_s
-        self._next_wait_log_s = now_s + self.cfg.timeouts.waiting_log_s
+        # the first "waiting" line 1 s into a phase (the streams have arrived), then every waiting_log_s
+        self._next_wait_log_s = now_s + min(1.0, self.cfg.timeouts.waiting_log_s)
         if phase is not Phase.LANDING:
             self._landed_since_s = None
 
