@@ -391,3 +391,21 @@ def test_defaults_meet_mock_vehicle_sysid_3_and_agent_go_now_fly_from_a_cold_boo
     assert takeoff - start > 30.0  # the realistic boot: EKF using GPS at ~40 s
     steps = agent.of("step")
     assert len(steps) >= 9 and max(s["brightness"] for s in steps) > 0.0
+
+
+def test_a_companion_clock_5_s_off_still_flies_with_its_neighbours(procs, tmp_path):
+    port = free_ports(2, 17300, 17500)
+    swarm = f"it-{uuid.uuid4().hex[:8]}"
+    procs.mock(port, tmp_path, count=2, layout=[[0.0, 0.0], [6.0, 0.0]], kind="udpout")
+    cfg = _config(tmp_path)
+    agents = {i: procs.agent(i, port + i - 1, cfg, swarm, tmp_path / "rec", "--steps", "5", "--wait-swarm", "2",
+                             *(["--fault-clock-offset-s", "-5.3"] if i == 2 else []), kind="udpin")
+              for i in (1, 2)}
+    codes = {i: a.wait(90) for i, a in agents.items()}
+    assert codes == {1: 0, 2: 0}, {i: a.of("exit") for i, a in agents.items()}
+    for i, a in agents.items():
+        assert [s["neighbours"] for s in a.of("step")] == [1] * 5, i  # every step used the other one
+    said = [e["message"] for e in agents[2].of("info") if "clock" in e.get("message", "")]
+    assert said and "+5.3 s off" not in said[0] and "-5.3 s off the autopilot's GPS time" in said[0]
+    first = {i: a.of("step")[0]["t"] for i, a in agents.items()}  # the emitter's stamps: the real clock
+    assert abs(first[1] - first[2]) < 0.3  # stepping together
