@@ -152,8 +152,8 @@ class FlightPhases(GroundPhases):
         if not (math.isfinite(v.relative_alt_m)
                 and abs(v.relative_alt_m - self.target_alt_m) <= 2 * self.cfg.layer.tolerance_m):
             return
-        if self._wait_done or t.ready_count >= self.wait_swarm:
-            first = not self._wait_done and self.wait_swarm > 1
+        first = not self._wait_done and self.wait_swarm > 1
+        if self._wait_done or (t.ready_count >= self.wait_swarm and (not first or t.ready_since_s is not None)):
             self._wait_done = True
             self.waiting_for = []
             self._start_swarm(t, out, t.ready_since_s if first else None)

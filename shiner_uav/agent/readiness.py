@@ -24,10 +24,12 @@ class ReadyTimes:
         else:
             self._first_s.pop(sysid, None)
 
-    def since_s(self, ready_neighbours: Iterable[int], needed: int, now_s: float) -> float | None:
+    def since_s(self, ready_neighbours: Iterable[int], needed: int) -> float | None:
         """When the needed-th of the ready vehicles (self included) first published READY; None if
-        fewer are ready. Our own READY not yet published counts from now (it goes out now)."""
+        fewer are ready, or our own READY is not out yet (the others cannot know of it)."""
+        own = self._first_s.get(self.own_sysid)
+        if own is None:
+            return None
         ready = set(ready_neighbours)
-        times = sorted([t for sysid, t in self._first_s.items() if sysid in ready and sysid != self.own_sysid]
-                       + [self._first_s.get(self.own_sysid, now_s)])
+        times = sorted([t for sysid, t in self._first_s.items() if sysid in ready and sysid != self.own_sysid] + [own])
         return times[needed - 1] if len(times) >= needed else None

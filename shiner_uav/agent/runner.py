@@ -95,6 +95,7 @@ class AgentRunner:
         self.rx_loss = rx_loss
         self._rx_rng = np.random.default_rng([seed, sysid, 0x5EED])  # never the rule's noise stream
         self.ready_times = ReadyTimes(sysid)
+        self._published_state: FlightState | None = None
         self.steps = steps
         self.resend_period_s = 1.0 / cfg.setpoint.resend_hz
         self.publish_period_s = 1.0 / cfg.bus.publish_rate_hz
@@ -229,13 +230,14 @@ class AgentRunner:
         self._track_clock(state)
         self._track_statustext(state)
         ready_ids = [n.sysid for n in self.table.fresh(now) if n.flight_state in _READY_STATES]
-        since = self.ready_times.since_s(ready_ids, self.lifecycle.wait_swarm, now)
+        since = self.ready_times.since_s(ready_ids, self.lifecycle.wait_swarm)
         actions = self.lifecycle.tick(Tick(now, self.swarm_unix(), state, 1 + len(ready_ids), since))
         await self._handle(actions)
         if self._exit is not None:
             return
         now = self.clock.now()
-        if now >= self._next_publish_s - 1e-9:
+        if now >= self._next_publish_s - 1e-9 or self.lifecycle.flight_state is not self._published_state:
+            # on schedule, and at once when the flight state changes (READY must be heard soon)
             self._publish(self.vehicle_state())
             self._next_publish_s = _next_slot(self._next_publish_s, self.publish_period_s, now)
         if self.lifecycle.setpoint != "none" and now >= self._next_send_s - 1e-9:
@@ -332,6 +334,7 @@ class AgentRunner:
         try:
             self.bus.publish(encode_state(msg))
             self.ready_times.note(self.sysid, msg.flight_state in _READY_STATES, self.clock.now())
+            self._published_state = msg.flight_state
             self._seq += 1
             self.counters["published"] += 1
         except BusError:

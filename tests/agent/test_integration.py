@@ -195,9 +195,10 @@ def test_three_vehicles_fly_from_the_ground_to_landing(procs, tmp_path):
     # the agents listen (udpin) and the mock sends to them: garbage can reach the agents' port
     procs.mock(port, tmp_path, count=3, layout=[[0.0, 0.0], [6.0, 0.0], [0.0, 6.0]], kind="udpout")
     cfg = _config(tmp_path)
-    # a mixed swarm: agent 3 uses the mavsdk backend
+    # a mixed swarm: agent 3 uses the mavsdk backend; agent 2's clock is 5.3 s behind (a Pi without RTC/NTP)
     agents = {i: procs.agent(i, port + i - 1, cfg, swarm, tmp_path / "rec", "--steps", "6", "--wait-swarm", "3",
-                             "--backend", "mavsdk" if i == 3 else "pymavlink", kind="udpin")
+                             "--backend", "mavsdk" if i == 3 else "pymavlink", kind="udpin",
+                             *(["--fault-clock-offset-s", "-5.3"] if i == 2 else []))
               for i in (1, 2, 3)}
     # hostile input while they fly: garbage on agent 1's MAVLink port, bad payloads on Zenoh
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -228,9 +229,12 @@ def test_three_vehicles_fly_from_the_ground_to_landing(procs, tmp_path):
         assert max(s["neighbours"] for s in steps) == 2  # heard both others over Zenoh
         assert all(set(e) >= {"t", "sysid", "event"} and e["sysid"] == i for e in a.events)
         assert (tmp_path / "rec" / f"sysid-{i}.jsonl").exists() and (tmp_path / "rec" / f"sysid-{i}.tlog").exists()
-    # the three started stepping together (steps on the same unix second)
-    starts = {round(a.of("step")[0]["t"]) for a in agents.values()}
-    assert len(starts) == 1
+    # the three started stepping together (the log's stamps are the real clock, even agent 2's)
+    starts = [a.of("step")[0]["t"] for a in agents.values()]
+    assert max(starts) - min(starts) < 0.3
+    # agent 2, 5.3 s off, used both neighbours (asserted above) and said why it could
+    said = [e["message"] for e in agents[2].of("info") if "clock" in e.get("message", "")]
+    assert said and "-5.3 s off the autopilot's GPS time" in said[0]
     stats = agents[1].of("stats")[-1]
     assert stats["link"]["bad_packets"] > 0
     assert stats["neighbours"]["malformed"] > 0
@@ -392,20 +396,3 @@ def test_defaults_meet_mock_vehicle_sysid_3_and_agent_go_now_fly_from_a_cold_boo
     steps = agent.of("step")
     assert len(steps) >= 9 and max(s["brightness"] for s in steps) > 0.0
 
-
-def test_a_companion_clock_5_s_off_still_flies_with_its_neighbours(procs, tmp_path):
-    port = free_ports(2, 17300, 17500)
-    swarm = f"it-{uuid.uuid4().hex[:8]}"
-    procs.mock(port, tmp_path, count=2, layout=[[0.0, 0.0], [6.0, 0.0]], kind="udpout")
-    cfg = _config(tmp_path)
-    agents = {i: procs.agent(i, port + i - 1, cfg, swarm, tmp_path / "rec", "--steps", "5", "--wait-swarm", "2",
-                             *(["--fault-clock-offset-s", "-5.3"] if i == 2 else []), kind="udpin")
-              for i in (1, 2)}
-    codes = {i: a.wait(90) for i, a in agents.items()}
-    assert codes == {1: 0, 2: 0}, {i: a.of("exit") for i, a in agents.items()}
-    for i, a in agents.items():
-        assert [s["neighbours"] for s in a.of("step")] == [1] * 5, i  # every step used the other one
-    said = [e["message"] for e in agents[2].of("info") if "clock" in e.get("message", "")]
-    assert said and "+5.3 s off" not in said[0] and "-5.3 s off the autopilot's GPS time" in said[0]
-    first = {i: a.of("step")[0]["t"] for i, a in agents.items()}  # the emitter's stamps: the real clock
-    assert abs(first[1] - first[2]) < 0.3  # stepping together

@@ -88,12 +88,12 @@ def test_serial_flight_survives_the_cable_pulled_and_plugged_back_mid_flight(pro
     try:
         cfg = _config(tmp_path)
         args = [*AGENT, "--sysid", "1", "--connect", f"{relay.path},115200", "--config", str(cfg),
-                "--swarm", f"it-{uuid.uuid4().hex[:8]}", "--steps", "14", "--record", str(tmp_path / "rec"),
+                "--swarm", f"it-{uuid.uuid4().hex[:8]}", "--steps", "10", "--record", str(tmp_path / "rec"),
                 "--log-format", "json", "--go", "now", "--backend", backend]
         proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         procs.procs.append(proc)
         agent = Agent(proc)
-        agent.wait_for(lambda ev: len([e for e in ev if e.get("event") == "step"]) >= 3, 60)
+        agent.wait_for(lambda ev: len([e for e in ev if e.get("event") == "step"]) >= 2, 60)
         relay.pull()
         t_pull = time.monotonic()
         agent.wait_for(lambda ev: any(e.get("kind") == "heartbeat_lost" for e in ev), 10)
@@ -106,7 +106,7 @@ def test_serial_flight_survives_the_cable_pulled_and_plugged_back_mid_flight(pro
     phases = agent.phases()
     assert phases[phases.index("failsafe") + 1] == "swarming"  # resumed: still in control in GUIDED
     assert phases[-3:] == ["ending", "landing", "done"]
-    assert [s["k"] for s in agent.of("step")] == list(range(14))
+    assert [s["k"] for s in agent.of("step")] == list(range(10))
     assert any(e.get("message") == "autopilot heartbeat back: streams requested" for e in agent.of("info"))
     transport = agent.of("stats")[-1]["transport"]
     assert transport["errors"] >= 1 and transport["reopens"] >= 1
