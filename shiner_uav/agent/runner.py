@@ -6,6 +6,10 @@ re-sends the current setpoint (so GUID_TIMEOUT / COM_OF_LOSS_T never fire while
 healthy; nothing is sent while the lifecycle says "none") and publishes its own state
 on the bus at publish_rate_hz (and right before each step, so a swarm stepping together
 uses each other's positions at the step time).
+
+Time: staleness and steps run on the monotonic clock; bus stamps use the swarm time (the
+companion's unix clock corrected to the autopilot's GPS time, clocks.py). The operator's
+commands come in through `operator_command`, which returns what to acknowledge.
 """
 
 from __future__ import annotations
@@ -18,21 +22,26 @@ from typing import Any, Callable
 
 import numpy as np
 
+from shiner_uav.agent.clocks import ClockOffset
 from shiner_uav.agent.config import AgentConfig
 from shiner_uav.agent.controller import BrightnessMap, Fence, layer_vertical_mps, own_ned_m, step_setpoint
 from shiner_uav.agent.lifecycle import Command, Exit, Lifecycle, Log, Phase, Step, Tick
-from shiner_uav.agent.record import FlightRecorder
+from shiner_uav.agent.readiness import ReadyTimes
+from shiner_uav.agent.record import FlightRecorder, step_entry
+from shiner_uav.agent.status import OperatorAck, status_snapshot
 from shiner_uav.agent.sensor import LocalSensor
 from shiner_uav.bus.base import Bus, BusError
 from shiner_uav.bus.neighbours import NeighbourTable
-from shiner_uav.bus.wire import WIRE_VERSION, FlightState, StateMessage, encode_state
+from shiner_uav.bus.wire import WIRE_VERSION, FlightState, StateMessage, encode_state, sysid_from_key
 from shiner_uav.clock import Clock
+from shiner_uav.core.geodesy import GeoPoint
 from shiner_uav.core.randomness import agent_rng
 from shiner_uav.core.rule import draw_noise
 from shiner_uav.link.base import LinkError, VehicleLink, VehicleState
 
 Emit = Callable[[dict[str, Any]], None]
 _READY_STATES = frozenset({FlightState.READY, FlightState.SWARMING})
+_CLOCK_OFFSET_LOG_S = 1.0  # a companion clock further off GPS time than this is logged
 
 
 class AgentRunner:
@@ -55,6 +64,8 @@ class AgentRunner:
         recorder: FlightRecorder | None = None,
         unix_time: Callable[[], float] = time.time,
         local_sensor: LocalSensor | None = None,
+        go_now: bool = False,
+        rx_loss: float = 0.0,
     ) -> None:
         self.cfg = cfg
         self.sysid = sysid
@@ -68,18 +79,28 @@ class AgentRunner:
         self.local_sensor = local_sensor
         self.params = cfg.rule.params()
         self.dt_s = cfg.rule.dt_s
-        self.ref = cfg.reference
         self.brightness_of = BrightnessMap(cfg.sensor)
         self.fence = Fence(cfg.fence)
         self.rng = agent_rng(seed, sysid)
         self.table = NeighbourTable(sysid, cfg.bus.staleness_s)
+        if steps is None and duration_s is None:
+            duration_s = cfg.run.duration_s  # the configured default run length
         self.lifecycle = Lifecycle(cfg, sysid, steps=steps, duration_s=duration_s, no_arm=no_arm,
-                                   wait_swarm=wait_swarm)
+                                   wait_swarm=wait_swarm, go_now=go_now)
+        self.clock_offset = ClockOffset()
+        self._offset_logged = False
+        self._statustext_s: float | None = None
+        if not 0.0 <= rx_loss <= 1.0:
+            raise ValueError(f"rx_loss must be within [0, 1], got {rx_loss}")
+        self.rx_loss = rx_loss
+        self._rx_rng = np.random.default_rng([seed, sysid, 0x5EED])  # never the rule's noise stream
+        self.ready_times = ReadyTimes(sysid)
+        self._published_state: FlightState | None = None
         self.steps = steps
         self.resend_period_s = 1.0 / cfg.setpoint.resend_hz
         self.publish_period_s = 1.0 / cfg.bus.publish_rate_hz
         self.counters: dict[str, int] = {"setpoints": 0, "published": 0, "publish_errors": 0, "steps": 0,
-                                         "deadline_misses": 0}
+                                         "deadline_misses": 0, "rx_dropped": 0}
         self.rule_v_ne = np.zeros(2)
         self.last_sent: tuple[float, float, float] | None = None
         self._seq = 0
@@ -94,7 +115,59 @@ class AgentRunner:
     # ------------------------------------------------------------------ inputs
 
     def _on_payload(self, key: str, payload: bytes) -> None:
-        self.table.offer(key, payload, self.clock.now(), self.unix_time())
+        if self.rx_loss > 0.0 and self._rx_rng.random() < self.rx_loss:  # --fault-bus-rx-loss
+            self.counters["rx_dropped"] += 1
+            return
+        now = self.clock.now()
+        if self.table.offer(key, payload, now, self.swarm_unix()):
+            sysid = sysid_from_key(key)
+            latest = self.table.latest(sysid)
+            if latest is not None:
+                self.ready_times.note(sysid, latest[0].flight_state in _READY_STATES, now)
+
+    @property
+    def ref(self) -> GeoPoint | None:
+        """The swarm frame's reference point (config, the operator's go, or own home)."""
+        return self.lifecycle.reference
+
+    def swarm_unix(self) -> float:
+        """Unix time of the swarm: the companion's clock corrected to the autopilot's GPS time."""
+        return self.clock_offset.swarm_unix(self.unix_time())
+
+    def _track_clock(self, state: VehicleState) -> None:
+        """Feed each new SYSTEM_TIME to the offset estimate; log a large offset once."""
+        if not self.clock_offset.offer_report(state.system_time_unix_s, state.system_time_rx_s, self.unix_time(),
+                                              self.clock.now()):
+            return
+        offset = self.clock_offset.offset_s
+        if offset is not None and abs(offset) > _CLOCK_OFFSET_LOG_S and not self._offset_logged:
+            self._offset_logged = True
+            self._log({"event": "info", "message": f"the companion clock is {-offset:+.1f} s off the autopilot's "
+                       "GPS time: bus stamps and the step grid use GPS time", "clock_offset_s": offset})
+
+    def _track_statustext(self, state: VehicleState) -> None:
+        if state.statustext_time_s is not None and state.statustext_time_s != self._statustext_s:
+            self._statustext_s = state.statustext_time_s
+            self._log({"event": "autopilot", "text": state.statustext})
+
+    def operator_command(self, kind: str, *, reference: GeoPoint | None = None,
+                         targets: Any = None) -> OperatorAck | None:
+        """An operator's command (go | hold | resume | land | rtl) for this agent, received now.
+
+        Returns what to acknowledge, or None when the command is not addressed to this sysid
+        (no acknowledgement). Actions run on the loop; a hold's zero setpoint goes out at once."""
+        if targets is not None and self.sysid not in targets:
+            return None
+        accepted, detail, actions = self.lifecycle.operator(kind, self.clock.now(), reference, targets)
+        task = asyncio.ensure_future(self._handle(actions))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+        self._next_send_s = self.clock.now()
+        return OperatorAck(accepted, detail, self.lifecycle.phase.value)
+
+    def status(self) -> dict[str, Any]:
+        """A snapshot for `swarm status` (see status.status_snapshot)."""
+        return status_snapshot(self)
 
     def request_stop(self, signame: str = "SIGTERM") -> None:
         """Called from a signal handler: handled at the next tick."""
@@ -111,6 +184,7 @@ class AgentRunner:
     def stats(self) -> dict[str, Any]:
         """Counters of the link, the bus, the neighbour table and the loop (a "stats" event)."""
         return {"event": "stats", "link": dict(getattr(self.link, "counters", {})),
+                "transport": dict(getattr(self.link, "transport_counters", {})),
                 "bus": dict(getattr(self.bus, "counters", {})), "neighbours": dict(self.table.counters),
                 "agent": dict(self.counters)}
 
@@ -153,13 +227,17 @@ class AgentRunner:
             await self._handle(self.lifecycle.signal(self.clock.now(), self._signals.pop(0)))
         now = self.clock.now()
         state = self.vehicle_state()
-        ready = 1 + self.table.count_fresh(now, _READY_STATES)
-        actions = self.lifecycle.tick(Tick(now, self.unix_time(), state, ready))
+        self._track_clock(state)
+        self._track_statustext(state)
+        ready_ids = [n.sysid for n in self.table.fresh(now) if n.flight_state in _READY_STATES]
+        since = self.ready_times.since_s(ready_ids, self.lifecycle.wait_swarm)
+        actions = self.lifecycle.tick(Tick(now, self.swarm_unix(), state, 1 + len(ready_ids), since))
         await self._handle(actions)
         if self._exit is not None:
             return
         now = self.clock.now()
-        if now >= self._next_publish_s - 1e-9:
+        if now >= self._next_publish_s - 1e-9 or self.lifecycle.flight_state is not self._published_state:
+            # on schedule, and at once when the flight state changes (READY must be heard soon)
             self._publish(self.vehicle_state())
             self._next_publish_s = _next_slot(self._next_publish_s, self.publish_period_s, now)
         if self.lifecycle.setpoint != "none" and now >= self._next_send_s - 1e-9:
@@ -190,12 +268,13 @@ class AgentRunner:
     async def _run_command(self, cmd: Command) -> None:
         error: str | None = None
         try:
+            rates = (self.cfg.telemetry.stream_rate_hz, self.cfg.telemetry.status_rate_hz)
             if cmd.name == "connect":
                 await self.link.open()
                 await self.link.wait_heartbeat(self.cfg.timeouts.connect_s)
-                await self.link.request_streams(self.cfg.telemetry.stream_rate_hz)
-            elif cmd.name == "reconnect":
-                await self.link.request_streams(self.cfg.telemetry.stream_rate_hz)
+                await self.link.request_streams(*rates)
+            elif cmd.name in ("reconnect", "request_streams"):
+                await self.link.request_streams(*rates)
             elif cmd.name == "take_control":
                 await self.link.take_control()
             elif cmd.name == "arm":
@@ -214,14 +293,17 @@ class AgentRunner:
             text = str(exc).splitlines()[0] if str(exc) else ""
             error = text if isinstance(exc, LinkError) else f"{type(exc).__name__}: {text}".rstrip(": ")
         if self._exit is None:
-            await self._handle(self.lifecycle.command_done(cmd.id, error, self.clock.now()))
+            await self._handle(self.lifecycle.command_done(cmd.id, error, self.clock.now(), self.vehicle_state()))
 
     # ------------------------------------------------------------------ outputs
 
-    def _own_ned(self, state: VehicleState) -> tuple[float, float, float] | None:
-        if not all(map(math.isfinite, (state.lat_deg, state.lon_deg, state.alt_amsl_m))):
+    def own_ned(self, state: VehicleState) -> tuple[float, float, float] | None:
+        ref = self.ref
+        if ref is None or not all(map(math.isfinite, (state.lat_deg, state.lon_deg, state.alt_amsl_m))):
             return None
-        return own_ned_m(state.lat_deg, state.lon_deg, state.alt_amsl_m, self.ref)
+        if abs(state.lat_deg) < 1e-7 and abs(state.lon_deg) < 1e-7:
+            return None  # lat = lon = 0: the autopilot has no position yet
+        return own_ned_m(state.lat_deg, state.lon_deg, state.alt_amsl_m, ref)
 
     def _vertical(self, state: VehicleState) -> float:
         if not math.isfinite(state.relative_alt_m):
@@ -243,14 +325,16 @@ class AgentRunner:
         self._next_send_s = _next_slot(self._next_send_s, self.resend_period_s, now)
 
     def _publish(self, state: VehicleState) -> None:
-        own = self._own_ned(state)
+        own = self.own_ned(state)
         if own is None:
             return
         sensor = state.sensor_value if state.sensor_value is not None and math.isfinite(state.sensor_value) else None
-        msg = StateMessage(WIRE_VERSION, self.sysid, self._seq, self.unix_time(), own[0], own[1], own[2],
+        msg = StateMessage(WIRE_VERSION, self.sysid, self._seq, self.swarm_unix(), own[0], own[1], own[2],
                            state.vn_mps, state.ve_mps, state.vd_mps, sensor, self.lifecycle.flight_state)
         try:
             self.bus.publish(encode_state(msg))
+            self.ready_times.note(self.sysid, msg.flight_state in _READY_STATES, self.clock.now())
+            self._published_state = msg.flight_state
             self._seq += 1
             self.counters["published"] += 1
         except BusError:
@@ -264,7 +348,7 @@ class AgentRunner:
         t0 = time.perf_counter()
         now = self.clock.now()
         state = self.vehicle_state()
-        own = self._own_ned(state)
+        own = self.own_ned(state)
         noise = draw_noise(self.rng, 1)  # exactly once per step, used or not
         if own is None or state.sensor_value is None:  # the lifecycle holds before this can happen
             self.rule_v_ne = np.zeros(2)
@@ -293,20 +377,8 @@ class AgentRunner:
                    "east_m": round(own[1], 3), "brightness": brightness, "neighbours": len(used),
                    "neighbour_age_s": ages, "compute_s": compute_s, "deadline_miss": miss})
         if self.recorder is not None:
-            self.recorder.step({
-                "k": step.k, "t_s": now, "unix_s": self.unix_time(),
-                "own": {"north_m": own[0], "east_m": own[1], "down_m": own[2], "lat_deg": state.lat_deg,
-                        "lon_deg": state.lon_deg, "alt_amsl_m": state.alt_amsl_m,
-                        "relative_alt_m": state.relative_alt_m, "vn_mps": state.vn_mps, "ve_mps": state.ve_mps,
-                        "vd_mps": state.vd_mps, "mode": state.mode, "position_time_s": state.position_time_s},
-                "sensor_value": state.sensor_value, "brightness": brightness,
-                "neighbours": [{"sysid": n.sysid, "north_m": n.north_m, "east_m": n.east_m, "age_s": n.age_s,
-                                "seq": n.seq, "used": bool(u)} for n, u in zip(fresh, result.used_mask)],
-                "noise": {"speed": noise.speed[0].tolist(), "heading": noise.heading[0].tolist()},
-                "displacement_m": result.displacement_ne_m.tolist(),
-                "setpoint_ned_mps": list(self.last_sent or (0.0, 0.0, 0.0)),
-                "compute_s": compute_s, "deadline_miss": miss,
-            })
+            self.recorder.step(step_entry(step.k, now, self.swarm_unix(), own, state, brightness, fresh, result, noise,
+                                          self.last_sent, compute_s, miss))
 
     async def _shutdown(self) -> None:
         for task in list(self._tasks):
@@ -338,4 +410,4 @@ def _next_slot(previous_s: float, period_s: float, now_s: float) -> float:
     return nxt
 
 
-__all__ = ["AgentRunner", "Phase"]
+__all__ = ["AgentRunner", "OperatorAck", "Phase"]

@@ -35,6 +35,9 @@ def _config(tmp_path: Path, **sections: dict) -> Path:
     from shiner_uav.agent.config import agent_config_from_dict
 
     table, _ = load_toml(config_dir() / "agent.toml", "agent")
+    lat, lon, alt = (float(x) for x in ORIGIN.split(","))
+    table["reference"] = {"lat_deg": lat, "lon_deg": lon, "alt_m": alt}
+    # low layers for quick flights (a test rig, not separation a real swarm could rely on)
     table["layer"].update({"base_m": 3.0, "spacing_m": 1.0, "tolerance_m": 0.5})
     table["timeouts"].update({"wait_swarm_s": 30.0})
     for name, values in sections.items():
@@ -78,6 +81,8 @@ class Procs:
               kind: str = "udpout") -> "Agent":
         args = [*AGENT, "--sysid", str(sysid), "--connect", f"{kind}:127.0.0.1:{port}", "--config", str(cfg),
                 "--swarm", swarm, "--seed", "3", "--record", str(record), "--log-format", "json", *extra]
+        if "--go" not in extra:
+            args += ["--go", "now"]
         proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.procs.append(proc)
         return Agent(proc)
@@ -190,9 +195,10 @@ def test_three_vehicles_fly_from_the_ground_to_landing(procs, tmp_path):
     # the agents listen (udpin) and the mock sends to them: garbage can reach the agents' port
     procs.mock(port, tmp_path, count=3, layout=[[0.0, 0.0], [6.0, 0.0], [0.0, 6.0]], kind="udpout")
     cfg = _config(tmp_path)
-    # a mixed swarm: agent 3 uses the mavsdk backend
+    # a mixed swarm: agent 3 uses the mavsdk backend; agent 2's clock is 5.3 s behind (a Pi without RTC/NTP)
     agents = {i: procs.agent(i, port + i - 1, cfg, swarm, tmp_path / "rec", "--steps", "6", "--wait-swarm", "3",
-                             "--backend", "mavsdk" if i == 3 else "pymavlink", kind="udpin")
+                             "--backend", "mavsdk" if i == 3 else "pymavlink", kind="udpin",
+                             *(["--fault-clock-offset-s", "-5.3"] if i == 2 else []))
               for i in (1, 2, 3)}
     # hostile input while they fly: garbage on agent 1's MAVLink port, bad payloads on Zenoh
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -223,9 +229,12 @@ def test_three_vehicles_fly_from_the_ground_to_landing(procs, tmp_path):
         assert max(s["neighbours"] for s in steps) == 2  # heard both others over Zenoh
         assert all(set(e) >= {"t", "sysid", "event"} and e["sysid"] == i for e in a.events)
         assert (tmp_path / "rec" / f"sysid-{i}.jsonl").exists() and (tmp_path / "rec" / f"sysid-{i}.tlog").exists()
-    # the three started stepping together (steps on the same unix second)
-    starts = {round(a.of("step")[0]["t"]) for a in agents.values()}
-    assert len(starts) == 1
+    # the three started stepping together (the log's stamps are the real clock, even agent 2's)
+    starts = [a.of("step")[0]["t"] for a in agents.values()]
+    assert max(starts) - min(starts) < 0.3
+    # agent 2, 5.3 s off, used both neighbours (asserted above) and said why it could
+    said = [e["message"] for e in agents[2].of("info") if "clock" in e.get("message", "")]
+    assert said and "-5.3 s off the autopilot's GPS time" in said[0]
     stats = agents[1].of("stats")[-1]
     assert stats["link"]["bad_packets"] > 0
     assert stats["neighbours"]["malformed"] > 0
@@ -233,12 +242,12 @@ def test_three_vehicles_fly_from_the_ground_to_landing(procs, tmp_path):
     for i in (1, 2, 3):
         mine = [e["event"] for e in events if e["sysid"] == i]
         assert "takeoff" in mine and "land" in mine and mine[-1] == "disarm"
-    # separated vertically while swarming: each at its own layer (3 + i m)
+    # separated vertically while swarming: each at its own layer (3 + (i - 1) m)
     with (tmp_path / "truth.csv").open() as fh:
         rows = [r for r in csv.DictReader(fh) if r["mode"] == "GUIDED"]
     for i in (1, 2, 3):
         alts = [-float(r["down_m"]) for r in rows if int(r["sysid"]) == i]
-        assert abs(max(alts) - (3.0 + i)) < 1.0
+        assert abs(max(alts) - (3.0 + (i - 1))) < 1.0
 
 
 # Each failsafe test runs one (backend, autopilot) pair by default; SHINER_AGENT_MATRIX=1 runs all four.
@@ -326,3 +335,64 @@ def test_px4_flight_with_the_mavsdk_backend(procs, tmp_path):
     assert modes[0] == "OFFBOARD" and "LAND" in modes
     assert [e["event"] for e in events if e["event"] in ("arm", "disarm")] == ["arm", "disarm"]
     assert not [e for e in events if e["event"] == "offboard_loss"]
+
+
+def test_signed_link_from_the_command_line_reaches_a_signed_mock(procs, tmp_path):
+    from pymavlink import mavutil
+
+    port = free_ports(1, 17700, 17900)
+    key = tmp_path / "mavlink.key"
+    key.write_text("a1" * 32 + "\n")
+    procs.mock(port, tmp_path, extra=("--signing-key", str(key)))
+    cfg = _config(tmp_path)
+    agent = procs.agent(1, port, cfg, f"it-{uuid.uuid4().hex[:8]}", tmp_path / "rec", "--signing-key", str(key),
+                        "--go", "operator")
+    agent.wait_for(lambda ev: "waiting_go" in [e.get("phase") for e in ev], 45)  # healthy: streams came
+    agent.proc.send_signal(signal.SIGTERM)
+    assert agent.wait(20) == 0
+    assert agent.of("exit")[-1]["reason"] == "SIGTERM before take-off"
+    log = mavutil.mavlink_connection(str(tmp_path / "rec" / "sysid-1.tlog"), robust_parsing=True)
+    ours = []
+    while (msg := log.recv_match(type=["HEARTBEAT", "COMMAND_LONG"])) is not None:
+        if msg.get_srcComponent() == 191:
+            ours.append(msg)
+    assert ours and all(m.get_header().incompat_flags & 0x01 for m in ours)  # everything the agent sent was signed
+
+
+def _mock_is_strict() -> bool:
+    """The strict mock (realistic cold boot, MOCK_BOOT_SCALE, a default sensor field) is a parallel
+    work package; until it is merged in, the done-when flight below cannot run."""
+    import mock_vehicle
+
+    root = Path(mock_vehicle.__file__).parent
+    return any("MOCK_BOOT_SCALE" in p.read_text(errors="replace") for p in root.rglob("*.py"))
+
+
+@pytest.mark.skipif(not _mock_is_strict(), reason="needs the strict mock-vehicle (MOCK_BOOT_SCALE, default field)")
+def test_defaults_meet_mock_vehicle_sysid_3_and_agent_go_now_fly_from_a_cold_boot(procs, tmp_path):
+    """`mock-vehicle --sysid 3` and `shiner-uav agent --sysid 3 --connect ... --go now`, on their
+    defaults (realistic ArduPilot cold boot, the mock's Canberra origin, no reference point in the
+    shipped agent.toml, the mock's default sensor field); only the port is not the default, and the
+    run is shortened with --duration (the default run length has a test of its own)."""
+    port = free_ports(1, 17500, 17700)
+    proc = subprocess.Popen([MOCK, "--sysid", "3", "--mavlink", f"udpin:127.0.0.1:{port}", "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    procs.procs.append(proc)
+    assert "ready" in (proc.stdout.readline() if proc.stdout else "")
+    args = [*AGENT, "--sysid", "3", "--connect", f"udpout:127.0.0.1:{port}", "--go", "now", "--log-format", "json",
+            "--duration", "10", "--swarm", f"it-{uuid.uuid4().hex[:8]}"]
+    agent = Agent(subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    procs.procs.append(agent.proc)
+    code = agent.wait(240)
+    assert code == 0, (agent.phases(), agent.of("exit"), agent.of("waiting")[-3:])
+    assert agent.phases() == FULL
+    said = " ".join(" ".join(w["for"]) for w in agent.of("waiting"))
+    assert "GPS 3D fix" in said and "EKF position" in said  # it waited for the boot, and said so
+    assert any(m["message"].startswith("no reference point configured: using this vehicle's home")
+               for m in agent.of("info"))
+    start = agent.events[0]["t"]
+    takeoff = next(e["t"] for e in agent.events if e.get("phase") == "takeoff")
+    assert takeoff - start > 30.0  # the realistic boot: EKF using GPS at ~40 s
+    steps = agent.of("step")
+    assert len(steps) >= 9 and max(s["brightness"] for s in steps) > 0.0
+
