@@ -156,7 +156,7 @@ def make_config(args: argparse.Namespace) -> ServerConfig:
     params = _params(args.param, args.autopilot)
     field_obj = None
     if args.field:
-        from shiner_uav.core.fields import load_field
+        from shiner_uav.field_files import load_field
 
         try:
             field_obj = load_field(args.field)

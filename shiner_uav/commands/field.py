@@ -26,8 +26,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--mock-processes", type=int, help="run the mock vehicles in K processes")
     p.add_argument("--base-port", type=int, default=0,
                    help="first UDP port (vehicle i uses P+i-1, its GCS link P+N+i-1); default: a free block")
-    p.add_argument("--zenoh", choices=("peer", "router"), default="peer",
-                   help="peer: the agents' own Zenoh mesh (default); router: one local router, agents as clients")
+    p.add_argument("--zenoh", choices=("peer", "router"), default=None,
+                   help="peer: the agents' own Zenoh mesh; router: one local router, agents as clients "
+                        "(default: the scenario's, peer unless it says)")
     p.add_argument("--animate", action="store_true", help="also write swarm.gif")
     p.add_argument("--progress", action="store_true", help="live progress even when not on a terminal")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -48,8 +49,10 @@ def run(args: argparse.Namespace) -> int:
     vehicles = args.vehicles or spec.vehicles
     if args.base_port and not 1024 <= args.base_port <= 65535 - 2 * vehicles:
         raise UsageError(f"--base-port {args.base_port} leaves no room for {2 * vehicles} ports")
-    if spec.faults.kill_sysid > vehicles or any(e.sysid > vehicles for e in spec.faults.expected):
+    if any(i > vehicles for i in spec.named_sysids()):
         raise UsageError(f"--vehicles {vehicles}: the scenario's faults name a vehicle beyond that")
+    if args.zenoh == "peer" and any(j.action.startswith("router") for j in spec.faults.inject):
+        raise UsageError("--zenoh peer: the scenario's faults kill and restart the Zenoh router")
     spec.layout.positions(vehicles)  # fails early if the layout cannot hold them
     out = args.out or Path("field-out") / scenario.name
     stream = sys.stderr if args.json else sys.stdout
@@ -68,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     )
     summary = run_field(scenario, opts, animate=args.animate)
     if args.json:
-        from shiner_uav.field.orchestrator import jsonable
+        from shiner_uav.field.output import jsonable
 
         print(json.dumps(jsonable(summary), indent=2, allow_nan=False))
     else:

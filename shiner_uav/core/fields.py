@@ -6,18 +6,21 @@ is configured from a TOML table whose `kind` picks the shape:
 - "cone":      b = offset + slope * |p - centre|, the paper's |p - rho|
 - "dark_spot": b = ambient - depth * exp(-|p - centre|^2 / (2 width^2)), smooth
 - "spots":     several dark spots of different depth, b = max(0, ambient - sum of wells)
-- "raster":    a .npy array or an image, bilinear between cell centres
+- "raster":    a 2-D array of values (read from a .npy or an image by
+               shiner_uav.field_files), bilinear between cell centres
+
+Pure: tables and arrays in, fields out. Reading the TOML, .npy and image files
+belongs to the edge (shiner_uav.field_files); nothing here opens a file.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any, Protocol, Union
 
 import msgspec
 import numpy as np
 
-from shiner_uav.config import ConfigError, decode, load_toml, require_finite, require_non_negative, require_positive
+from shiner_uav.config import ConfigError, decode, require_finite, require_non_negative, require_positive
 
 
 class Field(Protocol):
@@ -136,7 +139,7 @@ class SpotsField(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
 class RasterField(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, tag="raster", tag_field="kind"):
     """A brightness map from a .npy array or an image (.png, .jpg, ...), like a map: row 0 is north.
 
-    path             file, relative to the TOML file that names it
+    path             file, relative to the TOML file that names it (read at the edge)
     cell_m           distance between cell centres (m)
     north_west_ne_m  (north, east) of the centre of the top-left cell
     scale, offset    brightness = offset + scale * value (image values are 0..1)
@@ -148,44 +151,29 @@ class RasterField(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     north_west_ne_m: tuple[float, float] = (0.0, 0.0)
     scale: float = 1.0
     offset: float = 0.0
-    base_dir: str = ""
 
     def __post_init__(self) -> None:
         require_positive(self, "cell_m")
         require_finite(self, "scale", "offset")
         _check_point(self.north_west_ne_m, "north_west_ne_m")
 
-    def _file(self) -> Path:
-        path = Path(self.path)
-        return path if path.is_absolute() or not self.base_dir else Path(self.base_dir) / path
-
-    def load(self) -> Raster:
-        """Read the file; ConfigError naming it when it cannot be used."""
-        path = self._file()
-        try:
-            if path.suffix == ".npy":
-                values = np.load(path, allow_pickle=False).astype(float)
-            else:
-                from PIL import Image
-
-                with Image.open(path) as image:
-                    values = np.asarray(image.convert("L"), dtype=float) / 255.0
-        except (OSError, ValueError) as exc:
-            raise ConfigError(f"raster field {path}: cannot read: {exc}") from None
-        if values.ndim != 2 or min(values.shape) < 2:
-            raise ConfigError(f"raster field {path}: need a 2-D array of at least 2x2, got shape {values.shape}")
-        if not np.isfinite(values).all():
-            raise ConfigError(f"raster field {path}: contains NaN or infinite values")
-        return Raster(self, self.offset + self.scale * values)
-
 
 class Raster:
-    """A loaded RasterField: bilinear interpolation between cell centres."""
+    """A RasterField with its values: brightness = offset + scale * value, bilinear between cell centres.
+
+    values: the raw (rows, cols) array (image grey levels in 0..1); ValueError unless it is
+    a finite 2-D array of at least 2 x 2.
+    """
 
     def __init__(self, spec: RasterField, values: np.ndarray) -> None:
+        raw = np.asarray(values, dtype=float)
+        if raw.ndim != 2 or min(raw.shape) < 2:
+            raise ValueError(f"need a 2-D array of at least 2x2, got shape {raw.shape}")
+        if not np.isfinite(raw).all():
+            raise ValueError("contains NaN or infinite values")
         self.spec = spec
-        self.values = values
-        row, col = np.unravel_index(np.argmin(values), values.shape)
+        self.values = spec.offset + spec.scale * raw
+        row, col = np.unravel_index(np.argmin(self.values), self.values.shape)
         self.darkest_ne_m = np.array(self._cell_to_ne(row, col))
 
     def _cell_to_ne(self, row: float, col: float) -> tuple[float, float]:
@@ -211,24 +199,28 @@ def _check_point(point: tuple[float, float], name: str) -> None:
         raise ValueError(f"`{name}` must be finite, got {point}")
 
 
-def field_from_config(table: dict[str, Any], where: str = "[field]", base_dir: str | Path = "") -> Field:
-    """A Field from a TOML table with `kind` = cone | dark_spot | spots | raster."""
+FIELD_KINDS = ("cone", "dark_spot", "spots", "raster")
+
+
+def field_spec(table: dict[str, Any], where: str = "[field]") -> FieldConfig:
+    """The typed field description of a TOML table with `kind` = cone | dark_spot | spots | raster.
+
+    ConfigError naming the bad key. A raster's values are not part of the table: give them
+    to `build_field` (shiner_uav.field_files reads them from the file the table names).
+    """
     if not isinstance(table, dict):
         raise ConfigError(f"{where}: expected a table, got {type(table).__name__}")
     if "kind" not in table:
-        raise ConfigError(f"{where}: missing `kind` (one of cone, dark_spot, spots, raster)")
-    kinds = ("cone", "dark_spot", "spots", "raster")
-    if table["kind"] not in kinds:
-        raise ConfigError(f"{where}: unknown field kind {table['kind']!r} (one of {', '.join(kinds)})")
-    if table["kind"] == "raster":
-        table = {**table, "base_dir": str(base_dir)}
-    spec = decode(table, FieldConfig, where)
-    return spec.load() if isinstance(spec, RasterField) else spec
+        raise ConfigError(f"{where}: missing `kind` (one of {', '.join(FIELD_KINDS)})")
+    if table["kind"] not in FIELD_KINDS:
+        raise ConfigError(f"{where}: unknown field kind {table['kind']!r} (one of {', '.join(FIELD_KINDS)})")
+    return decode(table, FieldConfig, where)
 
 
-def load_field(name_or_path: str | Path) -> Field:
-    """The [field] table of a TOML file (a scenario or a field file); NAME is configs/fields/NAME.toml."""
-    table, path = load_toml(name_or_path, "fields")
-    if "field" not in table:
-        raise ConfigError(f"{path}: no [field] table")
-    return field_from_config(table["field"], where=f"{path}: [field]", base_dir=path.parent)
+def build_field(spec: FieldConfig, raster_values: np.ndarray | None = None) -> Field:
+    """The Field a description stands for; a raster needs its `raster_values` (ValueError if bad)."""
+    if isinstance(spec, RasterField):
+        if raster_values is None:
+            raise ValueError("a raster field needs its values (read them with shiner_uav.field_files)")
+        return Raster(spec, raster_values)
+    return spec

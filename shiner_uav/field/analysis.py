@@ -2,9 +2,11 @@
 
 Distances are to the field's darkest point, in metres, from the mock's ground
 truth at the moments the agents started each step (the agents' own reports
-where the truth is missing). The envelope is the pure simulator
-(shiner_uav.sim.simulator) started from the same positions with the same
-rule, over `envelope_seeds` noise seeds drawn per agent as the live agents draw.
+where the truth is missing). The envelope is the simulator as flown
+(shiner_uav.sim.flight: the agents' own setpoint limits and the autopilot's
+response to them) started from the same positions with the same rule, over the
+run's own noise seed (its twin) and `envelope_seeds` more, drawn per agent as
+the live agents draw.
 """
 
 from __future__ import annotations
@@ -16,8 +18,9 @@ import numpy as np
 
 from shiner_uav.core.params import RuleParams
 from shiner_uav.field.records import FieldState, Truth, step_positions, step_times_unix
+from shiner_uav.sim.flight import FlightModel, VehicleResponse, simulate_flown_seeds
 from shiner_uav.sim.metrics import convergence_series
-from shiner_uav.sim.simulator import per_agent_noise, simulate
+from shiner_uav.sim.simulator import per_agent_noise
 
 
 def radius_key(radius_m: float) -> str:
@@ -87,7 +90,8 @@ def _metrics(positions: np.ndarray, darkest_ne_m: np.ndarray, radii_m: Sequence[
 
 @dataclass(frozen=True)
 class Envelope:
-    """The simulator's metrics over seeds: (seeds, steps + 1) arrays, and the field seed's own twin."""
+    """The flown simulator's metrics: (runs, steps + 1) arrays over the twin (run 0, the field run's own
+    seed) and the other seeds, and the twin's history."""
 
     seeds: list[int]
     median_distance_m: np.ndarray
@@ -96,16 +100,34 @@ class Envelope:
     twin_history_m: np.ndarray  # (steps + 1, N, 2)
 
 
+def vehicle_response(autopilot: str, params: dict[str, float]) -> VehicleResponse:
+    """How the mock autopilot follows velocity setpoints with these parameters (its defaults otherwise):
+    ArduCopter GUIDED WPNAV_SPEED / WPNAV_ACCEL (cm/s, cm/s^2), PX4 MPC_XY_VEL_MAX / MPC_ACC_HOR, MOCK_TAU_S."""
+    from mock_vehicle.params import ARDUPILOT, PX4
+
+    table = PX4 if autopilot == "px4" else ARDUPILOT
+
+    def p(name: str) -> float:
+        return float(params.get(name, table[name][0]))
+
+    if autopilot == "px4":
+        speed, accel = p("MPC_XY_VEL_MAX"), p("MPC_ACC_HOR")
+    else:
+        speed, accel = p("WPNAV_SPEED") / 100.0, p("WPNAV_ACCEL") / 100.0
+    return VehicleResponse(tau_s=max(0.02, p("MOCK_TAU_S")), speed_max_mps=max(0.2, speed),
+                           accel_max_mps2=max(0.5, accel))
+
+
 def sim_envelope(field: Any, params: RuleParams, start_m: np.ndarray, steps: int, sysids: Sequence[int],
-                 seed: int, n_seeds: int, radii_m: Sequence[float]) -> Envelope:
-    """Run the pure simulator from start_m for n_seeds seeds (seed+1 ...), plus the run's own seed."""
+                 seed: int, n_seeds: int, radii_m: Sequence[float], model: FlightModel) -> Envelope:
+    """Fly the simulator from start_m with the run's own seed and n_seeds more (seed+1 ...)."""
     darkest = np.asarray(field.darkest_ne_m, dtype=float)
-    seeds = [seed + 1 + j for j in range(n_seeds)]
-    histories = np.stack([simulate(start_m, field, params, steps, per_agent_noise(s, list(sysids)))
-                          for s in [seed] + seeds])
+    seeds = [seed] + [seed + 1 + j for j in range(n_seeds)]
+    histories = simulate_flown_seeds(start_m, field, params, steps,
+                                     [per_agent_noise(s, list(sysids)) for s in seeds], model)
     series = convergence_series(histories, darkest, list(radii_m))
-    fractions = {radius_key(r): series[f"fraction_within/{r}"][1:] for r in radii_m}
-    return Envelope(seeds=seeds, median_distance_m=series["median_distance"][1:], fraction_within=fractions,
+    fractions = {radius_key(r): series[f"fraction_within/{r}"] for r in radii_m}
+    return Envelope(seeds=seeds, median_distance_m=series["median_distance"], fraction_within=fractions,
                     twin_median_distance_m=series["median_distance"][0], twin_history_m=histories[0])
 
 
@@ -115,7 +137,8 @@ def _spread(values: np.ndarray) -> dict[str, float]:
 
 
 def envelope_check(conv: Convergence, env: Envelope, radius_m: float) -> dict[str, Any]:
-    """Is the field's end-of-run median distance and fraction within radius_m inside the sim's spread?"""
+    """Where the field's end-of-run median distance and fraction within radius_m fall in the flown
+    simulator's spread (min-max over the twin and the other seeds)."""
     key = radius_key(radius_m)
     med = _spread(env.median_distance_m[:, -1])
     frac = _spread(env.fraction_within[key][:, -1]) if key in env.fraction_within else None
@@ -123,7 +146,9 @@ def envelope_check(conv: Convergence, env: Envelope, radius_m: float) -> dict[st
     field_frac = float(conv.fraction_within[key][-1]) if key in conv.fraction_within else float("nan")
     med_inside = bool(med["min"] <= field_med <= med["max"])
     frac_inside = bool(frac is not None and frac["min"] <= field_frac <= frac["max"])
+    ends = env.median_distance_m[:, -1]
     return {
+        "model": "flown (agent setpoint limits + autopilot response)",
         "seeds": len(env.seeds),
         "radius_m": radius_m,
         "median_distance_end_m": med,
@@ -133,6 +158,7 @@ def envelope_check(conv: Convergence, env: Envelope, radius_m: float) -> dict[st
         "twin_median_distance_end_m": float(env.twin_median_distance_m[-1]),
         "median_inside": med_inside,
         "fraction_inside": frac_inside,
+        "field_median_rank": float(np.mean(ends < field_med)),  # fraction of sim runs ending closer
         "inside": med_inside and frac_inside,
     }
 

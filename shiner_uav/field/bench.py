@@ -22,7 +22,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from shiner_uav.field.orchestrator import FieldOptions, jsonable
+from shiner_uav.field.orchestrator import FieldOptions
+from shiner_uav.field.output import jsonable
 from shiner_uav.field.run import run_field
 from shiner_uav.field.scenario import load_scenario
 

@@ -1,9 +1,10 @@
-"""A minimal ground station: land a vehicle whose companion (agent) is gone, as an operator would.
+"""A minimal ground station on a vehicle's second MAVLink link: land it, or change its mode as a pilot would.
 
-Used when the orchestrator killed an agent on purpose (fault scenario) or one
-died: the vehicle sits in GUIDED/OFFBOARD hovering after its setpoint
-timeout, and someone has to bring it down. Sends MAV_CMD_NAV_LAND over a
-separate MAVLink link of the mock (blocking pymavlink; call it in a thread).
+Used when a vehicle's agent is gone (killed on purpose by a fault scenario, or
+died): the vehicle hovers after its setpoint timeout and someone has to bring
+it down (MAV_CMD_NAV_LAND); and by the fault injector for a pilot taking over
+(MAV_CMD_DO_SET_MODE, ArduPilot [1, mode number], PX4 [1, main, sub];
+shiner_uav.link.modes has the numbers). Blocking pymavlink: call it in a thread.
 """
 
 from __future__ import annotations
@@ -12,14 +13,30 @@ import time
 
 from pymavlink import mavutil
 
+from shiner_uav.link.modes import ARDUCOPTER_NUMBERS, PX4, PX4_NUMBERS, normalise_mode
+
 GCS_SYSID = 255
 GCS_COMPID = 190
 
 
-def command_land(connect: str, sysid: int, timeout_s: float = 10.0) -> bool:
-    """Send NAV_LAND to `sysid` over `connect` until it is ACCEPTED; True on success."""
+def mode_params(flavour: str, mode: str) -> tuple[float, float, float]:
+    """DO_SET_MODE param1..3 for a mode name; ValueError for a mode the flavour does not have."""
+    name = normalise_mode(mode)
+    if flavour == PX4:
+        if name not in PX4_NUMBERS:
+            raise ValueError(f"PX4 has no mode {mode!r}")
+        main, sub = PX4_NUMBERS[name]
+        return 1.0, float(main), float(sub)
+    if name not in ARDUCOPTER_NUMBERS:
+        raise ValueError(f"ArduCopter has no mode {mode!r}")
+    return 1.0, float(ARDUCOPTER_NUMBERS[name]), 0.0
+
+
+def _command(connect: str, sysid: int, command: int, params: tuple[float, ...], timeout_s: float) -> bool:
+    """Send COMMAND_LONG `command` to `sysid` every 0.5 s until it is ACCEPTED (True) or timeout_s passes."""
     conn = mavutil.mavlink_connection(connect, source_system=GCS_SYSID, source_component=GCS_COMPID,
                                       autoreconnect=True)
+    p = list(params) + [0.0] * (7 - len(params))
     try:
         deadline = time.monotonic() + timeout_s
         next_send = 0.0
@@ -28,14 +45,23 @@ def command_land(connect: str, sysid: int, timeout_s: float = 10.0) -> bool:
             if now >= next_send:
                 conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
                                         0, 0, mavutil.mavlink.MAV_STATE_ACTIVE)
-                conn.mav.command_long_send(sysid, 1, mavutil.mavlink.MAV_CMD_NAV_LAND, 0,
-                                           0, 0, 0, float("nan"), float("nan"), float("nan"), 0)
+                conn.mav.command_long_send(sysid, 1, command, 0, *p)
                 next_send = now + 0.5
             msg = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.1)
-            if (msg is not None and msg.get_srcSystem() == sysid
-                    and msg.command == mavutil.mavlink.MAV_CMD_NAV_LAND):
+            if msg is not None and msg.get_srcSystem() == sysid and msg.command == command:
                 if msg.result == mavutil.mavlink.MAV_RESULT_ACCEPTED:
                     return True
         return False
     finally:
         conn.close()
+
+
+def command_land(connect: str, sysid: int, timeout_s: float = 10.0) -> bool:
+    """NAV_LAND to `sysid` over `connect` until it is ACCEPTED; True on success."""
+    nan = float("nan")
+    return _command(connect, sysid, mavutil.mavlink.MAV_CMD_NAV_LAND, (0, 0, 0, nan, nan, nan, 0), timeout_s)
+
+
+def command_mode(connect: str, sysid: int, flavour: str, mode: str, timeout_s: float = 10.0) -> bool:
+    """DO_SET_MODE `mode` to `sysid` over `connect` until it is ACCEPTED; True on success."""
+    return _command(connect, sysid, mavutil.mavlink.MAV_CMD_DO_SET_MODE, mode_params(flavour, mode), timeout_s)

@@ -56,6 +56,7 @@ class AgentTrack:
     failsafes: list[dict[str, Any]] = field(default_factory=list)
     exit_code: int | None = None  # from the agent's own "exit" event
     exit_reason: str = ""
+    exit_t: float | None = None  # unix time of the agent's "exit" event
     process_code: int | None = None  # the process's exit status
     bad_lines: int = 0
 
@@ -79,14 +80,18 @@ class FieldState:
     tracks: dict[int, AgentTrack] = field(default_factory=dict)
     mock_events: list[dict[str, Any]] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # orchestrator actions worth reporting
+    armed: dict[int, bool] = field(default_factory=dict)  # per vehicle, from the mock's arm/disarm events
+    modes: dict[int, str] = field(default_factory=dict)  # per vehicle, from the mock's mode_change events
 
     def __post_init__(self) -> None:
         for i in self.sysids:
             self.tracks.setdefault(i, AgentTrack(sysid=i))
 
     # -- agents ---------------------------------------------------------------------------
-    def agent_line(self, sysid: int, line: str) -> dict[str, Any] | None:
-        """Fold one stdout line of agent `sysid`; the parsed event (None if not JSON)."""
+    def agent_line(self, sysid: int, line: str, now_unix: float | None = None) -> dict[str, Any] | None:
+        """Fold one stdout line of agent `sysid`; the parsed event (None if not JSON).
+
+        now_unix: the time to give an event that carries none (default: the wall clock)."""
         track = self.tracks[sysid]
         try:
             ev = json.loads(line)
@@ -97,7 +102,11 @@ class FieldState:
             track.bad_lines += 1
             return None
         kind = ev.get("event")
-        t = float(ev.get("t", time.time()))
+        try:
+            t = float(ev.get("t", time.time() if now_unix is None else now_unix))
+        except (TypeError, ValueError):
+            track.bad_lines += 1
+            return None
         if kind == "phase":
             track.phase = str(ev.get("phase", "?"))
             track.phase_times.setdefault(track.phase, t)
@@ -119,10 +128,15 @@ class FieldState:
                 track.phase_times.setdefault("swarming", t)
         elif kind == "failsafe":
             track.failsafes.append({"sysid": sysid, "source": "agent", "kind": str(ev.get("kind", "?")),
-                                    "action": str(ev.get("action", "")), "t": t})
+                                    "action": str(ev.get("action", "")), "detail": str(ev.get("detail", "")),
+                                    "t": t})
         elif kind == "exit":
-            track.exit_code = int(ev.get("code", -1))
+            try:
+                track.exit_code = int(ev.get("code", -1))
+            except (TypeError, ValueError):
+                track.exit_code = -1
             track.exit_reason = str(ev.get("reason", ""))
+            track.exit_t = t
         return ev
 
     # -- mock -------------------------------------------------------------------------------
@@ -134,6 +148,14 @@ class FieldState:
             return None
         if isinstance(ev, dict) and "event" in ev:
             self.mock_events.append(ev)
+            try:
+                sysid = int(ev.get("sysid", 0))
+            except (TypeError, ValueError):
+                return ev
+            if ev["event"] in ("arm", "disarm"):
+                self.armed[sysid] = ev["event"] == "arm"
+            elif ev["event"] == "mode_change":
+                self.modes[sysid] = str(ev.get("mode", ""))
             return ev
         return None
 
@@ -144,12 +166,13 @@ class FieldState:
     def guided_timeouts(self) -> list[dict[str, Any]]:
         return self.events_of(AUTOPILOT_TIMEOUT_EVENTS)
 
+    def last_mode(self, sysid: int) -> str:
+        """The vehicle's mode after its last mode_change event ("" before any)."""
+        return self.modes.get(sysid, "")
+
     def armed_sysids(self) -> set[int]:
         """Vehicles whose last arm/disarm event is an arm."""
-        armed: dict[int, bool] = {}
-        for e in self.events_of(("arm", "disarm")):
-            armed[int(e.get("sysid", 0))] = e["event"] == "arm"
-        return {i for i, a in armed.items() if a}
+        return {i for i, a in self.armed.items() if a}
 
     # -- views --------------------------------------------------------------------------------
     def failsafes(self) -> list[dict[str, Any]]:

@@ -178,12 +178,31 @@ def report_md(path: Path, scenario: Scenario, summary: dict[str, Any], images: l
         f"- Rule: C1 = {spec.rule.c1:g}, C2 = {spec.rule.c2_m:g} m, r = {spec.rule.radius_m:g} m, "
         f"w = {spec.rule.weight:g}, s = {spec.rule.spacing_m:g} m",
         f"- **Result: exit {s['exit_code']}: {s['exit_reason']}**",
+    ]
+    first = s.get("first_failure")
+    if first:
+        when = f"t = {first['t_s']:.1f} s" if first.get("t_s") is not None else "at the end"
+        who = f", vehicle {first['sysid']}" if first.get("sysid") else ""
+        lines.append(f"- **First failure** ({when}{who}): {first['what']}: {first['detail']}")
+    lines += [
+        "",
+        "## Verdict",
+        "",
+        "| check | ok | value | threshold | detail |",
+        "|---|---|---|---|---|",
+    ]
+    for name, c in s.get("verdict", {}).items():
+        lines.append(f"| {name} | {'PASS' if c['ok'] else '**FAIL**'} | {_fmt(c['value'])} | {_fmt(c['threshold'])} | "
+                     f"{str(c['detail']).replace('|', '/')} |")
+    lines += [
+        "",
+        "## Figures",
         "",
         "| figure | value |",
         "|---|---|",
         f"| landed and disarmed | {s['landed']} / {s['vehicles']} |",
-        f"| failsafes (unexpected) | {len(s['failsafes'])} ({s['unexpected_failsafes']}) |",
-        f"| guided timeouts (unexpected) | {s['guided_timeouts']} ({s['unexpected_guided_timeouts']}) |",
+        f"| failsafes (unexpected) | {len(s['failsafes'])} ({len(s['unexpected'])}) |",
+        f"| guided timeouts | {s['guided_timeouts']} |",
         f"| step deadline misses | {s['step_deadline_misses']} of {s['steps_reported']} |",
         f"| median distance to darkest, start -> end | {_fmt(s['median_distance_start_m'], 1)} m -> "
         f"{_fmt(s['median_distance_end_m'], 1)} m |",
@@ -203,8 +222,9 @@ def report_md(path: Path, scenario: Scenario, summary: dict[str, Any], images: l
             "",
             "## Truth check: field vs simulator",
             "",
-            f"The pure simulator, started from the field's positions at step 0 with the same rule, over "
-            f"{env['seeds']} noise seeds (agent-wise draws as the live agents make):",
+            f"The simulator as flown (the agents' setpoint limits and the autopilot's response), started from the "
+            f"field's positions at step 0 with the same rule, over {env['seeds']} noise seeds (the run's own and "
+            f"more; agent-wise draws as the live agents make):",
             "",
             "| at the end | field | simulator mean | simulator min - max | inside |",
             "|---|---|---|---|---|",
@@ -215,12 +235,19 @@ def report_md(path: Path, scenario: Scenario, summary: dict[str, Any], images: l
             f"{'yes' if env['fraction_inside'] else 'NO'} |",
             "",
             f"Simulator with the field run's own seed: median distance {_fmt(env['twin_median_distance_end_m'], 1)} m "
-            f"at the end. **Check: {'PASS' if env['inside'] else 'FAIL'}** (field inside the simulator's min-max spread: "
-            f"{'yes' if env['inside'] else 'no'}).",
+            f"at the end; {100 * env['field_median_rank']:.0f}% of the simulator's runs end closer than the field.",
         ]
     if s["failsafes"]:
         lines += ["", "## Failsafes", ""]
         lines += [f"- sysid {f['sysid']}: {f['source']} {f['kind']} {f.get('action', '')}".rstrip() for f in s["failsafes"][:50]]
+    if s.get("injections"):
+        lines += ["", "## Injected faults", ""]
+        lines += [f"- {j['action']}" + (f" vehicle {j['sysid']}" if j["sysid"] else "") + (f" to {j['mode']}" if j["mode"] else "")
+                  + (f" at step {j['step']}" if j["step"] is not None else "") for j in s["injections"]]
+    met = s.get("verdict", {}).get("expected", {}).get("met") or []
+    if met:
+        lines += ["", "## Expectations", ""] + [f"- {'met' if x['ok'] else '**NOT MET**'}: {x['expect']}: {x['why']}"
+                                                for x in met]
     if s["notes"]:
         lines += ["", "## Orchestrator notes", ""] + [f"- {n}" for n in s["notes"]]
     lines += ["", "## Pictures", ""] + [f"![{img}]({img})" for img in images]

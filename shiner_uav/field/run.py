@@ -8,13 +8,25 @@ from typing import Any
 
 import numpy as np
 
-from shiner_uav.field.analysis import Convergence, Envelope, field_convergence, sim_envelope, truth_offset_s
-from shiner_uav.field.orchestrator import FieldOptions, Orchestrator, RunResult, write_json
+from shiner_uav.agent.config import agent_config_from_dict
+from shiner_uav.field.analysis import (Convergence, Envelope, field_convergence, sim_envelope, truth_offset_s,
+                                       vehicle_response)
+from shiner_uav.field.orchestrator import FieldOptions, Orchestrator, RunResult
+from shiner_uav.field.output import write_json
 from shiner_uav.field.progress import Progress
 from shiner_uav.field.records import Truth, load_truth, mock_clock_offset_s, step_times_unix
 from shiner_uav.field.report import animation_gif, convergence_png, report_md, snapshots_png, tracks_png
-from shiner_uav.field.scenario import Scenario
+from shiner_uav.field.scenario import Scenario, agent_config_table
 from shiner_uav.field.summary import build_summary
+from shiner_uav.sim.flight import FlightModel
+
+
+def flight_model(scenario: Scenario, vehicles: int, autopilot: str) -> FlightModel:
+    """What flying does to this scenario's steps: the agents' limits and fence, the mock's response."""
+    spec = scenario.spec
+    cfg = agent_config_from_dict(agent_config_table(scenario, vehicles), f"{scenario.path}: agent config")
+    return FlightModel(dt_s=spec.rule.dt_s, limits=cfg.limits, fence=cfg.fence,
+                       vehicle=vehicle_response(autopilot, dict(spec.mock.params)))
 
 
 def analyse(scenario: Scenario, opts: FieldOptions, result: RunResult) -> tuple[Truth, Convergence, Envelope | None]:
@@ -27,10 +39,11 @@ def analyse(scenario: Scenario, opts: FieldOptions, result: RunResult) -> tuple[
     conv = field_convergence(result.state, truth, darkest, spec.rule.dt_s, radii)
     env = None
     start = conv.positions_m[0]
-    if opts.steps > 0 and np.isfinite(start).any():
+    wanted = spec.verdict.convergence == "envelope" or spec.envelope_seeds > 0
+    if wanted and opts.steps > 0 and np.isfinite(start).any():
         start = np.where(np.isfinite(start), start, result.spawn_ne_m)
         env = sim_envelope(scenario.field, spec.rule.params(), start, opts.steps, result.state.sysids,
-                           opts.seed, spec.envelope_seeds, radii)
+                           opts.seed, spec.envelope_seeds, radii, flight_model(scenario, opts.vehicles, opts.autopilot))
     return truth, conv, env
 
 

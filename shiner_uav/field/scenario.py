@@ -3,8 +3,13 @@
 A scenario is everything `shiner-uav field` needs to lay out a run: the swarm
 reference point, where the vehicles spawn, the brightness field the mock
 vehicles' sensors read, the rule and its step period, the agents' config
-overrides, the mock's parameters and injected faults, and what to measure.
+overrides, the mock's parameters and faults, the field test's own faults and
+what must come of them, and the verdict's thresholds (shiner_uav.field.plan).
 Positions are (north_m, east_m) in the swarm frame around `origin`.
+
+`extends = "NAME"` starts from another scenario (configs/field/NAME.toml, or a
+path relative to this file) and overrides its tables key by key; the fault
+matrix's scenarios (configs/field/faults/) share one base this way.
 """
 
 from __future__ import annotations
@@ -19,7 +24,8 @@ import numpy as np
 
 from shiner_uav.agent.config import FenceConfig, ReferenceConfig, RuleConfig, agent_config_from_dict
 from shiner_uav.config import ConfigError, decode, load_toml, require_non_negative, require_positive
-from shiner_uav.core.fields import field_from_config
+from shiner_uav.field.plan import FaultPlan, Expectation, VerdictConfig, exit_expectations
+from shiner_uav.field_files import field_from_config
 
 
 class _Struct(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -78,13 +84,16 @@ class Layout(_Struct, kw_only=True):
 
 
 class MockSettings(_Struct, kw_only=True):
-    """How the mock vehicles run: processes, autopilot parameters, sensor and record rates, faults.
+    """How the mock vehicles run: processes, autopilot parameters, boot time scale, rates, faults.
 
-    faults: a table written verbatim as the mock's --faults TOML file (mock_vehicle's format).
+    boot_scale: the mock's MOCK_BOOT_SCALE (1.0: the realistic cold boot, about 40 s until an
+    ArduPilot can arm; 0.05: about 2 s). faults: a table written verbatim as the mock's --faults
+    TOML file (mock_vehicle's format).
     """
 
     processes: int = 1
     params: dict[str, float] = {}
+    boot_scale: float = 1.0
     sensor_rate_hz: float = 5.0
     record_rate_hz: float = 10.0
     faults: dict[str, Any] = {}
@@ -93,55 +102,20 @@ class MockSettings(_Struct, kw_only=True):
         require_positive(self, "sensor_rate_hz", "record_rate_hz")
         if self.processes < 1:
             raise ValueError(f"`processes` must be >= 1, got {self.processes}")
-
-
-class ExpectedFault(_Struct, kw_only=True):
-    """A vehicle whose failsafes (of `kinds`; empty: any) and guided timeouts are expected."""
-
-    sysid: int
-    kinds: list[str] = []
-    guided_timeouts: bool = True
-
-
-class FaultPlan(_Struct, kw_only=True):
-    """Faults the orchestrator injects itself, and the consequences that are expected.
-
-    kill_sysid / kill_at_step: SIGKILL that vehicle's agent once it reports that step; the
-    orchestrator then lands the vehicle over a GCS link, as an operator would.
-    expected: vehicles hit by a fault (their failsafes, guided timeouts, early exit are expected).
-    expected_everywhere: failsafe kinds expected of any vehicle (a fault applied to every link,
-    such as packet loss, can make any agent lose its autopilot's heartbeat for a moment).
-    """
-
-    kill_sysid: int = 0
-    kill_at_step: int = 0
-    expected: list[ExpectedFault] = []
-    expected_everywhere: list[str] = []
-
-    def __post_init__(self) -> None:
-        if self.kill_sysid < 0 or self.kill_at_step < 0:
-            raise ValueError("`kill_sysid` and `kill_at_step` must be >= 0")
-
-    def exempt(self, sysid: int) -> bool:
-        """Whether `sysid` is hit by a fault: its agent may exit early or fail."""
-        return sysid == self.kill_sysid or any(e.sysid == sysid for e in self.expected)
-
-    def failsafe_expected(self, sysid: int, kind: str) -> bool:
-        """Whether a failsafe of `kind` on `sysid` is an expected consequence of the faults."""
-        if kind in self.expected_everywhere or (self.kill_sysid and sysid == self.kill_sysid):
-            return True
-        return any(e.sysid == sysid and (not e.kinds or kind in e.kinds) for e in self.expected)
-
-    def guided_timeouts_expected(self, sysid: int) -> bool:
-        """Whether the autopilot's setpoint timeout firing on `sysid` is an expected consequence."""
-        if self.kill_sysid and sysid == self.kill_sysid:
-            return True
-        return any(e.sysid == sysid and e.guided_timeouts for e in self.expected)
+        if not (math.isfinite(self.boot_scale) and 0.01 <= self.boot_scale <= 10.0):
+            raise ValueError(f"`boot_scale` must be in 0.01..10, got {self.boot_scale}")
+        if "MOCK_BOOT_SCALE" in self.params:
+            raise ValueError("set the boot time scale with `boot_scale`, not `params.MOCK_BOOT_SCALE`")
 
 
 class FieldTimeouts(_Struct, kw_only=True):
     """Orchestrator timeouts (s): mock readiness, all airborne, landing after the last step, SIGTERM grace.
 
+    takeoff_s counts from the last agent's start to every vehicle swarming, and includes the
+    autopilots' boot (about 40 s at boot_scale 1). gcs_land_after_s: a vehicle whose agent is gone
+    is landed over its GCS link this long after, as an operator would once it has braked on its
+    own setpoint timeout (GUID_TIMEOUT 3 s, COM_OF_LOSS_T 1 s). stall_s: no step for this long
+    while swarming ends the flight (0: 10 steps, at least 30 s).
     start_concurrency: at most this many agents at once between process start and arming
     (starting a hundred Python processes at once on two cores starves the ones talking to
     their autopilot: command ACKs arrive late, retries collide).
@@ -151,10 +125,13 @@ class FieldTimeouts(_Struct, kw_only=True):
     takeoff_s: float = 120.0
     landing_s: float = 180.0
     grace_s: float = 5.0
+    gcs_land_after_s: float = 5.0
+    stall_s: float = 0.0
     start_concurrency: int = 6
 
     def __post_init__(self) -> None:
         require_positive(self, "ready_s", "takeoff_s", "landing_s", "grace_s")
+        require_non_negative(self, "gcs_land_after_s", "stall_s")
         if self.start_concurrency < 1:
             raise ValueError(f"`start_concurrency` must be >= 1, got {self.start_concurrency}")
 
@@ -170,6 +147,7 @@ class FieldScenario(_Struct, kw_only=True):
     seed: int = 1
     autopilot: Literal["ardupilot", "px4"] = "ardupilot"
     backend: Literal["pymavlink", "mavsdk"] = "pymavlink"
+    zenoh: Literal["peer", "router"] = "peer"
     layout: Layout = Layout()
     field: dict[str, Any]
     rule: RuleConfig
@@ -177,19 +155,35 @@ class FieldScenario(_Struct, kw_only=True):
     agent: dict[str, Any] = {}
     mock: MockSettings = MockSettings()
     faults: FaultPlan = FaultPlan()
+    expect: list[Expectation] = []
+    verdict: VerdictConfig = VerdictConfig()
     radii_m: list[float] = []
     envelope_seeds: int = 10
     timeouts: FieldTimeouts = FieldTimeouts()
 
     def __post_init__(self) -> None:
-        for name in ("vehicles", "steps", "envelope_seeds"):
+        for name in ("vehicles", "steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}")
+        if self.envelope_seeds < 0:
+            raise ValueError(f"`envelope_seeds` must be >= 0, got {self.envelope_seeds}")
+        if self.verdict.convergence == "envelope" and self.envelope_seeds < 1:
+            raise ValueError("`verdict.convergence = \"envelope\"` needs `envelope_seeds` >= 1")
         if not all(math.isfinite(r) and r > 0 for r in self.radii_m):
             raise ValueError(f"`radii_m` must be positive, got {self.radii_m}")
         for name in ("dt_s", "rule", "reference", "fence"):
             if name in self.agent:
                 raise ValueError(f"`agent.{name}` is set by the scenario itself (use `rule`, `origin`, `fence`)")
+        if any(j.action.startswith("router") for j in self.faults.inject) and self.zenoh != "router":
+            raise ValueError("`router_kill` / `router_start` injections need zenoh = \"router\"")
+
+    def named_sysids(self) -> set[int]:
+        """Vehicles the fault plan and the expectations name (the run must have them)."""
+        return self.faults.sysids() | {e.sysid for e in self.expect if e.sysid}
+
+    def exits(self) -> dict[int, Any]:
+        """sysid -> its exit expectation (see shiner_uav.field.plan.exit_expectations)."""
+        return exit_expectations(self.expect)
 
 
 class Scenario(msgspec.Struct, frozen=True, kw_only=True):
@@ -201,14 +195,53 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True):
     field: Any
 
 
+def _locate(name_or_path: str | Path) -> str | Path:
+    """NAME or SUB/NAME under configs/field/ (without .toml), else the path as given."""
+    from shiner_uav.config import config_dir
+
+    if not Path(name_or_path).suffix:
+        named = config_dir() / "field" / f"{name_or_path}.toml"
+        if named.is_file():
+            return named
+    return name_or_path
+
+
+def load_table(name_or_path: str | Path, _seen: tuple[Path, ...] = ()) -> tuple[dict[str, Any], Path]:
+    """A scenario's TOML table with its `extends` chain merged in (the file's own keys win)."""
+    table, path = load_toml(_locate(name_or_path), "field")
+    base = table.pop("extends", None)
+    if base is None:
+        return table, path
+    if not isinstance(base, str) or not base:
+        raise ConfigError(f"{path}: `extends` must name a scenario")
+    beside = path.parent / (base if base.endswith(".toml") else base + ".toml")
+    target: str | Path = beside if beside.is_file() else base
+    resolved = path.resolve()
+    if resolved in _seen:
+        raise ConfigError(f"{path}: `extends` goes round in a circle")
+    base_table, _ = load_table(target, _seen + (resolved,))
+    return _merge(base_table, table), path
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load configs/field/NAME.toml or a path; ConfigError naming the bad key."""
-    table, path = load_toml(name_or_path, "field")
+    """Load configs/field/NAME.toml (NAME may be a sub-path such as faults/link-cut) or a path;
+    ConfigError naming the bad key."""
+    table, path = load_table(name_or_path)
     spec = decode(table, FieldScenario, str(path))
     field = field_from_config(spec.field, where=f"{path}: [field]", base_dir=path.parent)
-    scenario = Scenario(name=path.stem, path=path, spec=spec, field=field)
+    scenario = Scenario(name=scenario_name(path), path=path, spec=spec, field=field)
     agent_config_table(scenario, spec.vehicles)  # the agent config it makes must validate too
     return scenario
+
+
+def scenario_name(path: Path) -> str:
+    """A scenario's name: its path under configs/field/ without .toml (faults/link-cut), else the file's stem."""
+    from shiner_uav.config import config_dir
+
+    try:
+        return path.resolve().relative_to((config_dir() / "field").resolve()).with_suffix("").as_posix()
+    except ValueError:
+        return path.stem
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -235,48 +268,3 @@ def agent_config_table(scenario: Scenario, vehicles: int) -> dict[str, Any]:
     )
     agent_config_from_dict(table, f"{scenario.path}: agent config")
     return table
-
-
-def dump_toml(table: dict[str, Any]) -> str:
-    """Serialise a nested table of scalars, lists and tables to TOML text."""
-    lines: list[str] = []
-
-    def value(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, (int, float)):
-            if isinstance(v, float) and not math.isfinite(v):
-                raise ValueError(f"cannot write non-finite {v} to TOML")
-            return repr(v)
-        if isinstance(v, str):
-            return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
-        if isinstance(v, (list, tuple)):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        if isinstance(v, dict):
-            return "{" + ", ".join(f"{_key(k)} = {value(x)}" for k, x in v.items()) + "}"
-        raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-    def table_body(t: dict[str, Any], prefix: str) -> None:
-        scalars = {k: v for k, v in t.items() if not isinstance(v, dict) and not _is_table_array(v)}
-        for k, v in scalars.items():
-            lines.append(f"{_key(k)} = {value(v)}")
-        for k, v in t.items():
-            name = f"{prefix}{_key(k)}"
-            if isinstance(v, dict):
-                lines.append(f"\n[{name}]")
-                table_body(v, name + ".")
-            elif _is_table_array(v):
-                for item in v:
-                    lines.append(f"\n[[{name}]]")
-                    table_body(item, name + ".")
-
-    table_body(table, "")
-    return "\n".join(lines).lstrip("\n") + "\n"
-
-
-def _is_table_array(v: Any) -> bool:
-    return isinstance(v, (list, tuple)) and bool(v) and all(isinstance(x, dict) for x in v)
-
-
-def _key(k: str) -> str:
-    return k if k.replace("_", "").replace("-", "").isalnum() else '"' + k + '"'

@@ -1,59 +1,38 @@
-"""The run's verdict: summary.json's content and the exit status with its one-line reason."""
+"""summary.json: the run's figures, its verdict per check, its first failure, and the exit status."""
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
 
 from shiner_uav.field.analysis import Convergence, Envelope, envelope_check, percentiles
-from shiner_uav.field.orchestrator import FieldOptions, RunResult, ids_text as _ids
-from shiner_uav.field.records import FieldState, Truth
+from shiner_uav.field.expect import Evidence
+from shiner_uav.field.flightrecords import check_record
+from shiner_uav.field.orchestrator import FieldOptions, RunResult
+from shiner_uav.field.records import Truth
 from shiner_uav.field.scenario import Scenario
-
-INFORMATIONAL_FAILSAFES = ("no_neighbours",)
-"""Agent failsafes that are the rule working as designed (an isolated agent steers by light alone, eq. 4
-without neighbours): listed in the summary, never a reason to fail the run."""
-
-LANDED_HEIGHT_M = 0.5
-"""A vehicle counts as landed when its last recorded height above the origin is below this."""
-
-
-def landed_sysids(state: FieldState, truth: Truth | None) -> list[int]:
-    """Vehicles landed and disarmed at the end: the truth's last row (else the mock's last arm event)."""
-    armed_by_events = state.armed_sysids()
-    out = []
-    for i in state.sysids:
-        final = truth.final_state(i) if truth is not None else None
-        if final is not None:
-            armed, height = final
-            if not armed and height < LANDED_HEIGHT_M:
-                out.append(i)
-        elif state.events_of(("disarm",)) and i not in armed_by_events:
-            out.append(i)
-    return out
-
-
-def unexpected(scenario: Scenario, state: FieldState) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """(unexpected failsafes, unexpected guided timeouts) given the scenario's fault plan."""
-    plan = scenario.spec.faults
-    bad_failsafes = []
-    for f in state.failsafes():
-        if f["source"] == "agent" and f["kind"] in INFORMATIONAL_FAILSAFES:
-            continue
-        if not plan.failsafe_expected(int(f["sysid"]), f["kind"]):
-            bad_failsafes.append(f)
-    bad_timeouts = [e for e in state.guided_timeouts() if not plan.guided_timeouts_expected(int(e.get("sysid", 0)))]
-    return bad_failsafes, bad_timeouts
+from shiner_uav.field.verdict import checks, exit_status, first_failure, landed_sysids, unexpected
 
 
 def build_summary(scenario: Scenario, opts: FieldOptions, result: RunResult, truth: Truth | None,
                   conv: Convergence, env: Envelope | None) -> dict[str, Any]:
-    """Everything summary.json holds; "exit_code" and "exit_reason" decide the run."""
+    """Everything summary.json holds; "verdict" judges the run, "exit_code" and "exit_reason" follow from it."""
     spec = scenario.spec
     state = result.state
     landed = landed_sysids(state, truth)
-    bad_failsafes, bad_timeouts = unexpected(scenario, state)
+    exits = spec.exits()
+    records = {
+        i: check_record(i, d, state, truth, opts.steps, may_stop_early=(i in exits and not exits[i].finishes)
+                        or i in result.killed, tolerance_m=spec.verdict.record_position_tolerance_m,
+                        truth_gap_max_s=spec.verdict.truth_gap_max_s, killed=i in result.killed)
+        for i, d in result.record_dirs.items()
+    }
+    evidence = Evidence(state=state, steps=opts.steps, dt_s=spec.rule.dt_s, injections=result.injections,
+                        gcs_landed=result.gcs_landed, records=records)
+    bad = unexpected(spec.expect, evidence, result.killed)
+    verdict = checks(scenario, opts.vehicles, result.abort_reason, evidence, truth, conv, env, result.killed)
     tracks = state.tracks.values()
     steps_reported = sum(len(t.steps) for t in tracks)
     misses = sum(t.deadline_misses for t in tracks)
@@ -71,13 +50,12 @@ def build_summary(scenario: Scenario, opts: FieldOptions, result: RunResult, tru
         "autopilot": opts.autopilot,
         "backend": opts.backend,
         "mock_processes": len(result.mock_codes),
-        "zenoh": opts.zenoh,
+        "zenoh": result.zenoh,
         "landed": len(landed),
         "not_landed": [i for i in state.sysids if i not in landed],
         "failsafes": state.failsafes(),
-        "unexpected_failsafes": len(bad_failsafes),
+        "unexpected": bad,
         "guided_timeouts": len(state.guided_timeouts()),
-        "unexpected_guided_timeouts": len(bad_timeouts),
         "step_deadline_misses": misses,
         "steps_reported": steps_reported,
         "deadline_miss_fraction": misses / steps_reported if steps_reported else None,
@@ -96,6 +74,12 @@ def build_summary(scenario: Scenario, opts: FieldOptions, result: RunResult, tru
         },
         "killed_agents": result.killed,
         "gcs_landed": result.gcs_landed,
+        "injections": [dataclasses.asdict(f) for f in result.injections],
+        "failures": [dataclasses.asdict(f) for f in result.failures],
+        "records": {str(i): {"record_steps": r.record_steps, "log_steps": r.log_steps,
+                             "longest_pause_s": round(r.longest_pause_s, 3),
+                             "max_position_error_m": r.max_position_error_m, "problems": r.problems}
+                    for i, r in records.items()},
         "notes": state.notes,
         "timings_s": result.timings,
         "real_time_s": opts.steps * spec.rule.dt_s,
@@ -105,37 +89,11 @@ def build_summary(scenario: Scenario, opts: FieldOptions, result: RunResult, tru
     }
     if "swarm_start_s" in result.timings and "swarm_end_s" in result.timings:
         summary["swarm_wall_s"] = result.timings["swarm_end_s"] - result.timings["swarm_start_s"]
-    code, reason = verdict(scenario, opts, result, summary, bad_failsafes, bad_timeouts)
+    summary["verdict"] = verdict
+    summary["first_failure"] = first_failure(result.failures, bad, state.started_unix)
+    code, reason = exit_status(verdict, result.interrupted)
+    if code and summary["first_failure"] and summary["first_failure"]["detail"] not in reason:
+        reason += f"; first failure: {summary['first_failure']['detail']}"
     summary["exit_code"] = code
     summary["exit_reason"] = reason
     return summary
-
-
-def verdict(scenario: Scenario, opts: FieldOptions, result: RunResult, summary: dict[str, Any],
-            bad_failsafes: list[dict[str, Any]], bad_timeouts: list[dict[str, Any]]) -> tuple[int, str]:
-    """(exit status, one-line reason): 0 only if all landed and nothing unexpected happened."""
-    plan = scenario.spec.faults
-    if result.interrupted:
-        return 130, result.abort_reason or "interrupted"
-    if result.abort_reason:
-        return 1, result.abort_reason
-    if summary["not_landed"]:
-        return 1, f"{len(summary['not_landed'])} vehicle(s) not landed and disarmed: sysid {_ids(summary['not_landed'])}"
-    if bad_failsafes:
-        f = bad_failsafes[0]
-        more = f" (+{len(bad_failsafes) - 1} more)" if len(bad_failsafes) > 1 else ""
-        return 1, f"unexpected failsafe: sysid {f['sysid']} {f['source']} {f['kind']}{more}"
-    if bad_timeouts:
-        return 1, f"{len(bad_timeouts)} unexpected guided timeout(s): sysid {_ids(sorted({int(e['sysid']) for e in bad_timeouts}))}"
-    for sysid, a in summary["agents"].items():
-        i = int(sysid)
-        if plan.exempt(i):
-            continue
-        if a["exit_code"] != 0:
-            return 1, f"agent {sysid} exited with status {a['exit_code']} ({a['reason'] or 'no reason given'})"
-        if a["steps"] < opts.steps:
-            return 1, f"agent {sysid} reported {a['steps']} of {opts.steps} steps"
-    if any(m not in (0, None) for m in result.mock_codes):
-        return 1, f"mock-vehicle exited with status {[m for m in result.mock_codes if m not in (0, None)][0]}"
-    return 0, (f"ok: {summary['landed']}/{summary['vehicles']} landed, median distance "
-               f"{summary['median_distance_start_m']:.1f} -> {summary['median_distance_end_m']:.1f} m")

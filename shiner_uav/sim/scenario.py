@@ -9,7 +9,8 @@ import msgspec
 import numpy as np
 
 from shiner_uav.config import decode, load_toml
-from shiner_uav.core.fields import Field, field_from_config
+from shiner_uav.core.fields import Field
+from shiner_uav.field_files import field_from_config
 from shiner_uav.core.params import RuleParams
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from shiner_uav.agent.record import FlightRecorder, recorded_displacements, replay
-from shiner_uav.core.fields import load_field
+from shiner_uav.field_files import load_field
 from shiner_uav.sim.simulator import per_agent_noise, simulate
 
 from .conftest import base_config, run_async

@@ -1,10 +1,15 @@
-"""Environment fields: shapes, darkest points, rasters, and their config errors."""
+"""Environment fields: shapes, darkest points, rasters, their config errors, and a core that reads no file."""
+
+import ast
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import shiner_uav.core
 from shiner_uav.config import ConfigError
-from shiner_uav.core.fields import field_from_config, load_field
+from shiner_uav.core.fields import RasterField, build_field, field_spec
+from shiner_uav.field_files import field_from_config, load_field
 
 
 def test_cone_is_the_distance_to_rho():
@@ -69,3 +74,43 @@ def test_malformed_toml_is_a_config_error(tmp_path):
     path.write_text("[field\nkind = 'cone'")
     with pytest.raises(ConfigError, match="malformed TOML"):
         load_field(path)
+
+
+def test_core_builds_a_raster_from_values_without_a_file():
+    spec = field_spec({"kind": "raster", "path": "never-read.npy", "cell_m": 2.0, "scale": 3.0, "offset": 1.0})
+    assert isinstance(spec, RasterField)
+    f = build_field(spec, np.array([[1.0, 0.0], [1.0, 1.0]]))
+    np.testing.assert_array_equal(f.darkest_ne_m, [0.0, 2.0])
+    assert f.brightness(np.array([[0.0, 2.0]]))[0] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="needs its values"):
+        build_field(spec)
+    with pytest.raises(ValueError, match="NaN"):
+        build_field(spec, np.array([[np.nan, 0.0], [0.0, 0.0]]))
+
+
+def test_raster_of_the_wrong_shape_names_the_file(tmp_path):
+    np.save(tmp_path / "flat.npy", np.zeros(5))
+    with pytest.raises(ConfigError, match="flat.npy.*2-D"):
+        field_from_config({"kind": "raster", "path": "flat.npy", "cell_m": 1.0}, base_dir=tmp_path)
+
+
+READS_FILES = {"pathlib", "io", "os", "shutil", "tomllib", "tomli", "PIL", "imageio", "json", "csv", "pickle"}
+FILE_NAMES = {"load_toml", "resolve", "config_dir", "open", "load", "loadtxt", "fromfile", "genfromtxt",
+              "read_text", "read_bytes", "save", "savez", "savetxt", "write_text", "write_bytes"}
+
+
+def test_core_reads_and_writes_no_files():
+    """shiner_uav/core: no module that touches files is imported, no file function is called."""
+    for path in Path(shiner_uav.core.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                for alias in node.names:
+                    assert alias.name.split(".")[0] not in READS_FILES, f"{path.name} imports {alias.name}"
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                assert node.module.split(".")[0] not in READS_FILES, f"{path.name} imports {node.module}"
+                bad = {a.name for a in node.names} & FILE_NAMES
+                assert not bad, f"{path.name} imports {bad} from {node.module}"
+            elif isinstance(node, ast.Call):
+                func = node.func
+                name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
+                assert name not in FILE_NAMES, f"{path.name}:{node.lineno} calls {name}()"

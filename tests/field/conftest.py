@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from shiner_uav.config import config_dir
+from shiner_uav.field.hooks import all_hooks
 from shiner_uav.field.orchestrator import FieldOptions
 
 HERE = Path(__file__).resolve().parent
@@ -30,4 +31,5 @@ def stand_in_options(out: Path, base_port: int, vehicles: int = 4, steps: int = 
         out=out, vehicles=vehicles, steps=steps, seed=1, autopilot="ardupilot", backend="pymavlink",
         base_port=base_port, progress="off",
         mock_cmd=[sys.executable, str(STAND_INS), "mock"], agent_cmd=[sys.executable, str(STAND_INS), "agent"],
+        hooks=all_hooks(),
     )

@@ -2,11 +2,12 @@
 
 Run as `python stand_ins.py mock ARGS` or `python stand_ins.py agent ARGS` (the real
 programs' flags). The agent "flies" by sending its position as a UDP datagram
-("sysid north east armed") to its vehicle's port; the mock records what it hears
-as ground truth (time_s = seconds since the mock started) and logs arm/takeoff/
-land/disarm events; a MAVLink NAV_LAND on the second --mavlink port lands
-the vehicle (the GCS path). STAND_IN_DIE=<sysid>:<step> makes that agent exit 1 at that
-step; STAND_IN_HANG=1 makes agents ignore SIGTERM.
+("sysid north east armed") to its vehicle's port and writes a flight record
+(--record DIR/sysid-N.jsonl: a header, one line per step); the mock records what
+it hears as ground truth (time_s = seconds since the mock started) and logs
+arm/takeoff/land/disarm events (each with unix_s); a MAVLink NAV_LAND on the
+second --mavlink port lands the vehicle (the GCS path). STAND_IN_DIE=<sysid>:<step>
+makes that agent exit 1 at that step; STAND_IN_HANG=1 makes agents ignore SIGTERM.
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ def mock(argv: list[str]) -> int:
     rec = open(args.record, "w", buffering=1)
     rec.write("time_s,sysid,north_m,east_m,down_m,vn_mps,ve_mps,vd_mps,mode,armed,brightness\n")
     ev = open(args.events, "w", buffering=1)
+    unix0 = time.time() - (time.monotonic() - t0)
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
@@ -70,18 +72,18 @@ def mock(argv: list[str]) -> int:
                 n, e, armed = float(data[1]), float(data[2]), data[3] == "1"
                 was = state[i][3]
                 if armed and not was:
-                    ev.write(json.dumps({"time_s": now, "sysid": i, "event": "arm"}) + "\n")
-                    ev.write(json.dumps({"time_s": now, "sysid": i, "event": "takeoff"}) + "\n")
+                    ev.write(json.dumps({"time_s": now, "unix_s": unix0 + now, "sysid": i, "event": "arm"}) + "\n")
+                    ev.write(json.dumps({"time_s": now, "unix_s": unix0 + now, "sysid": i, "event": "takeoff"}) + "\n")
                 if was and not armed:
-                    ev.write(json.dumps({"time_s": now, "sysid": i, "event": "land"}) + "\n")
-                    ev.write(json.dumps({"time_s": now, "sysid": i, "event": "disarm"}) + "\n")
+                    ev.write(json.dumps({"time_s": now, "unix_s": unix0 + now, "sysid": i, "event": "land"}) + "\n")
+                    ev.write(json.dumps({"time_s": now, "unix_s": unix0 + now, "sysid": i, "event": "disarm"}) + "\n")
                 state[i] = [n, e, -5.0 if armed else 0.0, armed]
             msg = gcs[i].recv_match(type="COMMAND_LONG", blocking=False)
             if msg is not None and msg.command == mavutil.mavlink.MAV_CMD_NAV_LAND:
                 gcs[i].mav.command_ack_send(msg.command, mavutil.mavlink.MAV_RESULT_ACCEPTED)
                 if state[i][3]:
-                    ev.write(json.dumps({"time_s": now, "sysid": i, "event": "land"}) + "\n")
-                    ev.write(json.dumps({"time_s": now, "sysid": i, "event": "disarm"}) + "\n")
+                    ev.write(json.dumps({"time_s": now, "unix_s": unix0 + now, "sysid": i, "event": "land"}) + "\n")
+                    ev.write(json.dumps({"time_s": now, "unix_s": unix0 + now, "sysid": i, "event": "disarm"}) + "\n")
                 state[i][2:] = [0.0, False]
             n, e, d, armed = state[i]
             rec.write(f"{now:.3f},{i},{n:.3f},{e:.3f},{d:.3f},0,0,0,GUIDED,{int(armed)},0\n")
@@ -96,7 +98,10 @@ def agent(argv: list[str]) -> int:
     p.add_argument("--connect")
     p.add_argument("--config")
     p.add_argument("--steps", type=int)
+    p.add_argument("--record")
     args, _ = p.parse_known_args(argv)
+    record = open(os.path.join(args.record, f"sysid-{args.sysid}.jsonl"), "w", buffering=1)
+    record.write(json.dumps({"type": "header", "sysid": args.sysid}) + "\n")
     with open(args.config, "rb") as fh:
         dt = tomllib.load(fh)["rule"]["dt_s"]
     port = int(args.connect.rsplit(":", 1)[1])
@@ -129,6 +134,9 @@ def agent(argv: list[str]) -> int:
             return 1
         say(event="step", k=k, steps=args.steps, north_m=n, east_m=e, brightness=0.0, neighbours=2,
             neighbour_age_s=[0.05, 0.1], compute_s=0.001, deadline_miss=False)
+        mono = time.monotonic()
+        record.write(json.dumps({"type": "step", "k": k, "t_s": mono, "unix_s": time.time(),
+                                 "own": {"north_m": n, "east_m": e, "position_time_s": mono - 0.15}}) + "\n")
         n, e = 0.7 * n, 0.7 * e
         sock.sendto(f"{i} {n} {e} 1".encode(), ("127.0.0.1", port))
         time.sleep(dt)
