@@ -29,10 +29,62 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--zenoh", choices=("peer", "router"), default=None,
                    help="peer: the agents' own Zenoh mesh; router: one local router, agents as clients "
                         "(default: the scenario's, peer unless it says)")
+    p.add_argument("--matrix", action="store_true",
+                   help="run the fault matrix (every configs/field/faults/ scenario); write matrix.md and matrix.json "
+                        "into --out (default field-out/matrix)")
+    p.add_argument("--only", metavar="ROWS", help="with --matrix: only these rows, comma separated (e.g. link-cut,agent-kill)")
     p.add_argument("--animate", action="store_true", help="also write swarm.gif")
     p.add_argument("--progress", action="store_true", help="live progress even when not on a terminal")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(run=run)
+
+
+def _progress_mode(args: argparse.Namespace, stream: object) -> str:
+    if args.quiet:
+        return "off"
+    if args.progress or stream.isatty():  # type: ignore[attr-defined]
+        return "live"
+    return "plain"
+
+
+def run_matrix(args: argparse.Namespace) -> int:
+    """`--matrix`: every fault scenario with its own settings, one row each."""
+    from shiner_uav.field.hooks import probe
+    from shiner_uav.field.matrix import run_matrix as run_rows
+    from shiner_uav.field.orchestrator import FieldOptions
+    from shiner_uav.field.output import jsonable
+    from shiner_uav.field.run import run_field
+
+    for flag in ("vehicles", "steps", "seed", "mock_processes"):
+        if getattr(args, flag) is not None:
+            raise UsageError(f"--{flag.replace('_', '-')}: the matrix's rows fly their own scenario's settings")
+    only = [n.strip() for n in args.only.split(",") if n.strip()] if args.only else None
+    out = args.out or Path("field-out") / "matrix"
+    stream = sys.stderr if args.json else sys.stdout
+    hooks = probe()
+
+    def fly(scenario, row_out: Path) -> dict:  # type: ignore[no-untyped-def]
+        spec = scenario.spec
+        opts = FieldOptions(out=row_out, vehicles=spec.vehicles, steps=spec.steps, seed=spec.seed,
+                            autopilot=args.autopilot or spec.autopilot, backend=args.backend or spec.backend,
+                            mock_processes=spec.mock.processes, progress=_progress_mode(args, stream),
+                            progress_stream=stream, hooks=hooks)
+        return run_field(scenario, opts)
+
+    def note(text: str) -> None:
+        if not args.quiet:
+            print(f"matrix: {text}", file=stream, flush=True)
+
+    try:
+        rows = run_rows(out, fly, hooks, only, note)
+    except ValueError as exc:
+        raise UsageError(f"--only: {exc}") from None
+    if args.json:
+        print(json.dumps(jsonable(rows), indent=2, allow_nan=False))
+    else:
+        print((out / "matrix.md").read_text())
+        print(f"matrix: {out / 'matrix.md'}  {out / 'matrix.json'}")
+    return 0 if rows and all(r["result"] == "PASS" for r in rows) else 1
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,6 +92,10 @@ def run(args: argparse.Namespace) -> int:
     from shiner_uav.field.run import run_field
     from shiner_uav.field.scenario import load_scenario
 
+    if args.matrix:
+        return run_matrix(args)
+    if args.only:
+        raise UsageError("--only needs --matrix")
     scenario = load_scenario(args.scenario)
     spec = scenario.spec
     for flag, value, low in (("--vehicles", args.vehicles, 1), ("--steps", args.steps, 1),
@@ -56,12 +112,7 @@ def run(args: argparse.Namespace) -> int:
     spec.layout.positions(vehicles)  # fails early if the layout cannot hold them
     out = args.out or Path("field-out") / scenario.name
     stream = sys.stderr if args.json else sys.stdout
-    if args.quiet:
-        mode = "off"
-    elif args.progress or stream.isatty():
-        mode = "live"
-    else:
-        mode = "plain"
+    mode = _progress_mode(args, stream)
     opts = FieldOptions(
         out=out, vehicles=vehicles, steps=args.steps or spec.steps,
         seed=spec.seed if args.seed is None else args.seed,

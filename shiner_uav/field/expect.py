@@ -61,8 +61,12 @@ def expected_failsafe(expect: list[p.Expectation], f: dict[str, Any]) -> bool:
     """Whether an agent failsafe (source "agent") is the design working or one the expectations name."""
     if f.get("kind") in INFORMATIONAL_FAILSAFES:
         return True
-    return any(isinstance(e, p.ExpectFailsafe) and e.kind == f.get("kind") and (not e.sysid or e.sysid == f["sysid"])
-               and (not e.action or e.action == f.get("action")) for e in expect)
+    return any(isinstance(e, p.ExpectFailsafe) and _matches(e, f) for e in expect)
+
+
+def _matches(e: p.ExpectFailsafe, f: dict[str, Any]) -> bool:
+    return ((not e.kind or e.kind == f.get("kind")) and (not e.sysid or e.sysid == f.get("sysid"))
+            and (not e.action or e.action == f.get("action")))
 
 
 def expected_event(expect: list[p.Expectation], evidence: Evidence, e: dict[str, Any]) -> bool:
@@ -101,11 +105,12 @@ def _vehicle(sysid: int) -> str:
 
 
 def _failsafe(e: p.ExpectFailsafe, ev: Evidence) -> tuple[bool, str]:
-    hits = [f for f in ev.state.failsafes() if f["source"] == "agent" and f["kind"] == e.kind
-            and (not e.sysid or f["sysid"] == e.sysid) and (not e.action or f.get("action") == e.action)]
+    hits = [f for f in ev.state.failsafes() if f["source"] == "agent" and _matches(e, f)]
+    kind = e.kind or "any"
     if hits:
-        return True, f"{len(hits)} {e.kind} failsafe(s) on {_vehicle(e.sysid)}"
-    return not e.required, f"no {e.kind}{' -> ' + e.action if e.action else ''} failsafe on {_vehicle(e.sysid)}"
+        kinds = sorted({f"{f['kind']} -> {f.get('action', '')}" for f in hits})
+        return True, f"{len(hits)} failsafe(s) on {_vehicle(e.sysid)}: {', '.join(kinds)}"
+    return not e.required, f"no {kind}{' -> ' + e.action if e.action else ''} failsafe on {_vehicle(e.sysid)}"
 
 
 def _autopilot(e: p.ExpectAutopilot, ev: Evidence) -> tuple[bool, str]:

@@ -108,9 +108,10 @@ class _Expect(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
 
 
 class ExpectFailsafe(_Expect, tag="failsafe"):
-    """An agent failsafe of `kind` (and `action`, if given) on `sysid`; required unless required = false."""
+    """An agent failsafe of `kind` ("": any kind) and `action` ("": any) on `sysid`; required unless
+    required = false."""
 
-    kind: str
+    kind: str = ""
     action: str = ""
     required: bool = True
 

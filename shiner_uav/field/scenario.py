@@ -140,6 +140,7 @@ class FieldScenario(_Struct, kw_only=True):
     """One field-test scenario as written in configs/field/NAME.toml."""
 
     description: str = ""
+    must_happen: str = ""  # the fault matrix's "expected" column, in words ([[expect]] asserts it)
     scale: str = ""
     origin: ReferenceConfig
     vehicles: int
