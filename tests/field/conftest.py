@@ -17,9 +17,13 @@ STAND_INS = HERE / "stand_ins.py"
 
 @pytest.fixture
 def tiny_scenario(tmp_path: Path) -> Path:
-    """The quick scenario cut down to 4 vehicles, 10 steps of 0.2 s (a path)."""
+    """The quick scenario cut down to 4 vehicles, 10 steps of 0.2 s, judged as the stand-ins fly (a path)."""
     text = (config_dir() / "field" / "quick.toml").read_text()
-    text = text.replace("steps = 12", "steps = 10").replace("dt_s = 1.5", "dt_s = 0.2").replace("vehicles = 6", "vehicles = 4")
+    for old, new in (("steps = 12", "steps = 10"), ("dt_s = 1.5", "dt_s = 0.2"), ("vehicles = 6", "vehicles = 4"),
+                     ('convergence = "envelope"', 'convergence = "margin"'), ("envelope_seeds = 200", "envelope_seeds = 0"),
+                     ("neighbours_mean_min = 3.5", "neighbours_mean_min = 1.5")):
+        assert old in text, old
+        text = text.replace(old, new)
     path = tmp_path / "tiny.toml"
     path.write_text(text)
     return path
