@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import os
 import signal
 import subprocess
@@ -69,14 +70,20 @@ def test_stand_in_run_is_clean_and_complete(tiny_scenario: Path, tmp_path: Path)
     assert (tmp_path / "out" / "agents" / "3" / "agent.log").read_text().count('"step"') == 10
 
 
-def test_agent_death_stops_every_process(tiny_scenario: Path, tmp_path: Path) -> None:
+def test_agent_death_fails_the_run_but_the_others_fly_on_and_nothing_is_left(tiny_scenario: Path,
+                                                                             tmp_path: Path) -> None:
+    # degrade, never collapse: the dead agent's vehicle is landed by the ground station, the others finish
     out = tmp_path / "out"
-    driver = _start_driver(tiny_scenario, out, 18020, 200, env={"STAND_IN_DIE": "2:5"})
+    driver = _start_driver(tiny_scenario, out, 18020, 40, env={"STAND_IN_DIE": "2:5"})
     kids = _children_once_swarming(driver, out, 4)
-    stdout, _ = driver.communicate(timeout=30)
+    stdout, _ = driver.communicate(timeout=60)
     assert driver.returncode == 1
-    assert "agent 2 exited with status 1" in stdout
+    assert "agent 2 exited with status 1 (stand-in told to die)" in stdout
     assert _wait_gone(kids) == []
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["first_failure"]["sysid"] == 2 and summary["first_failure"]["what"] == "agent exit"
+    assert {i: a["steps"] for i, a in summary["agents"].items()} == {"1": 40, "2": 5, "3": 40, "4": 40}
+    assert summary["gcs_landed"] == [2] and summary["landed"] == 4
 
 
 def test_ctrl_c_stops_every_process(tiny_scenario: Path, tmp_path: Path) -> None:
@@ -159,7 +166,9 @@ def _no_leftovers() -> None:
 
 def test_killed_agent_is_an_expected_fault_and_its_vehicle_is_landed_by_the_gcs(tiny_scenario: Path,
                                                                                 tmp_path: Path) -> None:
-    text = tiny_scenario.read_text().replace("[timeouts]", "[faults]\nkill_sysid = 2\nkill_at_step = 3\n\n[timeouts]")
+    text = tiny_scenario.read_text().replace("grace_s = 3.0", "grace_s = 3.0\ngcs_land_after_s = 0.5") + (
+        '\n[[faults.inject]]\naction = "agent_kill"\nsysid = 2\nat_step = 3\n'
+        '\n[[expect]]\nwhat = "gcs_landed"\nsysid = 2\n')
     tiny_scenario.write_text(text)
     summary = run_field(load_scenario(tiny_scenario), stand_in_options(tmp_path / "out", 18060))
     assert summary["exit_code"] == 0, summary["exit_reason"]
@@ -167,6 +176,8 @@ def test_killed_agent_is_an_expected_fault_and_its_vehicle_is_landed_by_the_gcs(
     assert summary["landed"] == 4
     assert summary["agents"]["2"]["exit_code"] == -signal.SIGKILL
     assert any("SIGKILLed agent 2" in n for n in summary["notes"])
+    assert summary["injections"][0]["action"] == "agent_kill" and summary["injections"][0]["step"] >= 3
+    assert summary["verdict"]["expected"]["ok"] and summary["verdict"]["records"]["ok"]
 
 
 def test_children_can_be_started_nicer_than_the_orchestrator() -> None:

@@ -1,4 +1,4 @@
-"""The summary from synthetic records: convergence from ground truth, landed, expected faults, exit verdict."""
+"""The summary from synthetic records: convergence from ground truth, landed, expected faults, the verdict."""
 
 from __future__ import annotations
 
@@ -9,17 +9,21 @@ import numpy as np
 import pytest
 
 from shiner_uav.field.analysis import envelope_check, field_convergence, radius_key, sim_envelope, truth_offset_s
+from shiner_uav.field.expect import Evidence, expected_event, expected_failsafe
 from shiner_uav.field.orchestrator import FieldOptions, RunResult
 from shiner_uav.field.records import FieldState, load_truth
+from shiner_uav.field.run import flight_model
 from shiner_uav.field.scenario import load_scenario
-from shiner_uav.field.summary import build_summary, landed_sysids
+from shiner_uav.field.summary import build_summary
+from shiner_uav.field.verdict import landed_sysids
 
 T0_UNIX = 1_700_000_000.0
 MOCK_T0 = 100.0  # the mock's clock reads 100 s at unix T0_UNIX
 
 
 def synthetic(tmp_path: Path, steps: int = 4, dt_s: float = 1.0, landed: bool = True,
-              failsafe_sysid: int | None = None, timeout_sysid: int | None = None) -> tuple[FieldState, Path]:
+              failsafe_sysid: int | None = None, timeout_sysid: int | None = None,
+              late_step: int | None = None) -> tuple[FieldState, Path]:
     """Two vehicles flying straight at the origin: agent logs, mock events and a truth CSV."""
     state = FieldState(sysids=[1, 2], steps=steps)
     rows = ["time_s,sysid,north_m,east_m,down_m,vn_mps,ve_mps,vd_mps,mode,armed,brightness"]
@@ -33,8 +37,8 @@ def synthetic(tmp_path: Path, steps: int = 4, dt_s: float = 1.0, landed: bool = 
             f = 1.0 - k / steps
             state.agent_line(i, json.dumps({"t": swarm_t0 + k * dt_s, "sysid": i, "event": "step", "k": k,
                                             "steps": steps, "north_m": n0 * f + 0.3, "east_m": e0 * f,
-                                            "brightness": 1.0, "neighbours": 1, "neighbour_age_s": [0.1 * (k + 1)],
-                                            "compute_s": 0.001, "deadline_miss": k == 1}))
+                                            "brightness": 1.0, "neighbours": 2, "neighbour_age_s": [0.1 * (k + 1)],
+                                            "compute_s": 0.001, "deadline_miss": k == late_step}))
         for j in range(0, int((10 + steps * dt_s + 5) * 10) + 1):
             tu = T0_UNIX + j / 10
             f = float(np.clip((tu - swarm_t0) / (steps * dt_s), 0.0, 1.0))
@@ -92,7 +96,7 @@ def test_landed_needs_disarmed_on_the_ground(tmp_path: Path) -> None:
     assert landed_sysids(state, load_truth([path])) == [1, 2]
 
 
-def _summary(tmp_path: Path, scenario_name: str = "quick", **kw: object) -> dict:
+def _summary(tmp_path: Path, scenario_name: str = "faults/_base", **kw: object) -> dict:
     steps = 4
     state, path = synthetic(tmp_path, steps=steps, **kw)  # type: ignore[arg-type]
     sc = load_scenario(scenario_name)
@@ -106,9 +110,10 @@ def _summary(tmp_path: Path, scenario_name: str = "quick", **kw: object) -> dict
 def test_summary_of_a_clean_run(tmp_path: Path) -> None:
     s = _summary(tmp_path)
     assert s["exit_code"] == 0, s["exit_reason"]
+    assert all(c["ok"] for c in s["verdict"].values()) and s["first_failure"] is None
     assert s["vehicles"] == 2 and s["landed"] == 2
     assert s["guided_timeouts"] == 0 and s["failsafes"] == []
-    assert s["step_deadline_misses"] == 2 and s["steps_reported"] == 8
+    assert s["step_deadline_misses"] == 0 and s["steps_reported"] == 8
     assert s["median_distance_start_m"] == pytest.approx(30.0, abs=0.05)
     assert s["median_distance_end_m"] == pytest.approx(0.0, abs=0.05)
     assert s["fraction_within"] == {"5": 1.0, "10": 1.0, "15": 1.0}
@@ -116,51 +121,64 @@ def test_summary_of_a_clean_run(tmp_path: Path) -> None:
     json.dumps(s)  # serialisable as it is
 
 
+def test_late_steps_fail_the_deadline_check(tmp_path: Path) -> None:
+    s = _summary(tmp_path, late_step=1)
+    assert s["step_deadline_misses"] == 2 and s["exit_code"] == 1
+    assert s["verdict"]["deadlines"] == {"ok": False, "value": 0.25, "threshold": 0.02, "detail": "2 of 8 steps late"}
+
+
 def test_not_landed_fails_with_the_sysids(tmp_path: Path) -> None:
     s = _summary(tmp_path, landed=False)
-    assert s["exit_code"] == 1
-    assert "not landed" in s["exit_reason"] and "1, 2" in s["exit_reason"]
+    assert s["exit_code"] == 1 and not s["verdict"]["landed"]["ok"]
+    assert s["exit_reason"].startswith("landed: 0/2 landed") and "sysid 1, 2" in s["exit_reason"]
+    assert s["verdict"]["landed"]["value"] == 0 and s["verdict"]["landed"]["threshold"] == 2
 
 
-def test_unexpected_failsafe_fails_the_run(tmp_path: Path) -> None:
+def test_unexpected_failsafe_fails_the_run_and_is_the_first_failure(tmp_path: Path) -> None:
     s = _summary(tmp_path, failsafe_sysid=2)
     assert s["exit_code"] == 1 and "position_stale" in s["exit_reason"]
     assert s["failsafes"][0]["sysid"] == 2
+    assert s["first_failure"]["sysid"] == 2 and s["first_failure"]["what"] == "failsafe"
 
 
 def test_an_isolated_agent_is_not_a_failure(tmp_path: Path) -> None:
     state, path = synthetic(tmp_path)
     state.agent_line(1, json.dumps({"t": T0_UNIX + 11, "sysid": 1, "event": "failsafe", "kind": "no_neighbours",
                                     "action": "environment_only"}))
-    sc = load_scenario("quick")
+    sc = load_scenario("faults/_base")
     truth = load_truth([path])
     conv = field_convergence(state, truth, np.zeros(2), 1.0, [15.0])
     result = RunResult(state=state, spawn_ne_m=np.zeros((2, 2)), truth_paths=[path], events_paths=[], mock_codes=[0])
     s = build_summary(sc, _options(tmp_path, 4), result, truth, conv, None)
     assert s["exit_code"] == 0, s["exit_reason"]
-    assert s["failsafes"][0]["kind"] == "no_neighbours" and s["unexpected_failsafes"] == 0
+    assert s["failsafes"][0]["kind"] == "no_neighbours" and s["unexpected"] == []
 
 
 def test_unexpected_guided_timeout_fails_the_run(tmp_path: Path) -> None:
     s = _summary(tmp_path, timeout_sysid=1)
-    assert s["exit_code"] == 1 and "guided timeout" in s["exit_reason"]
-    assert s["guided_timeouts"] == 1
+    assert s["exit_code"] == 1 and "guided_timeout" in s["exit_reason"]
+    assert s["guided_timeouts"] == 1 and s["verdict"]["failsafes"]["value"] == 1
 
 
 def test_faults_scenario_expects_only_its_own_victims() -> None:
-    sc = load_scenario("faults")
-    plan = sc.spec.faults
-    assert plan.exempt(3) and plan.exempt(5) and not plan.exempt(1)
-    assert plan.failsafe_expected(3, "position_stale") and plan.guided_timeouts_expected(5)
-    assert plan.failsafe_expected(1, "heartbeat_lost")  # packet loss on every link
-    assert not plan.failsafe_expected(1, "pilot_mode_change") and not plan.guided_timeouts_expected(1)
+    expect = load_scenario("faults").spec.expect
+    ev = Evidence(state=FieldState(sysids=list(range(1, 9)), steps=40), steps=40, dt_s=1.5)
+    assert expected_failsafe(expect, {"sysid": 3, "kind": "position_stale", "action": "hold"})
+    assert expected_failsafe(expect, {"sysid": 1, "kind": "heartbeat_lost", "action": "x"})  # loss on every link
+    assert not expected_failsafe(expect, {"sysid": 1, "kind": "position_stale", "action": "hold"})
+    assert not expected_failsafe(expect, {"sysid": 1, "kind": "pilot_mode_change", "action": "wait"})
+    assert expected_event(expect, ev, {"sysid": 3, "event": "guided_timeout", "unix_s": 5.0})
+    assert not expected_event(expect, ev, {"sysid": 1, "event": "guided_timeout", "unix_s": 5.0})
+    assert not expected_event(expect, ev, {"sysid": 5, "event": "guided_timeout", "unix_s": 5.0})  # no kill yet
 
 
 def test_sim_envelope_brackets_the_simulator_itself() -> None:
     sc = load_scenario("quick")
     start = sc.spec.layout.positions(6)
-    env = sim_envelope(sc.field, sc.spec.rule.params(), start, 12, list(range(1, 7)), 3, 8, [15.0])
-    assert env.median_distance_m.shape == (8, 13)
+    env = sim_envelope(sc.field, sc.spec.rule.params(), start, 12, list(range(1, 7)), 3, 8, [15.0],
+                       flight_model(sc, 6, "ardupilot"))
+    assert env.median_distance_m.shape == (9, 13) and env.seeds == [3] + list(range(4, 12))
+    assert np.array_equal(env.twin_median_distance_m, env.median_distance_m[0])
     assert np.all(env.median_distance_m[:, 0] == env.median_distance_m[0, 0])
     # a "field" run that is the simulator with one of the envelope's seeds is inside by construction
     from shiner_uav.field.analysis import Convergence
