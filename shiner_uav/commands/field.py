@@ -50,7 +50,7 @@ def _progress_mode(args: argparse.Namespace, stream: object) -> str:
 def run_matrix(args: argparse.Namespace) -> int:
     """`--matrix`: every fault scenario with its own settings, one row each."""
     from shiner_uav.field.hooks import probe
-    from shiner_uav.field.matrix import run_matrix as run_rows
+    from shiner_uav.field.matrix import matrix_scenarios, run_matrix as run_rows
     from shiner_uav.field.orchestrator import FieldOptions
     from shiner_uav.field.output import jsonable
     from shiner_uav.field.run import run_field
@@ -59,6 +59,10 @@ def run_matrix(args: argparse.Namespace) -> int:
         if getattr(args, flag) is not None:
             raise UsageError(f"--{flag.replace('_', '-')}: the matrix's rows fly their own scenario's settings")
     only = [n.strip() for n in args.only.split(",") if n.strip()] if args.only else None
+    try:
+        matrix_scenarios(only)
+    except ValueError as exc:
+        raise UsageError(f"--only: {exc}") from None
     out = args.out or Path("field-out") / "matrix"
     stream = sys.stderr if args.json else sys.stdout
     hooks = probe()
@@ -75,10 +79,7 @@ def run_matrix(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"matrix: {text}", file=stream, flush=True)
 
-    try:
-        rows = run_rows(out, fly, hooks, only, note)
-    except ValueError as exc:
-        raise UsageError(f"--only: {exc}") from None
+    rows = run_rows(out, fly, hooks, only, note)
     if args.json:
         print(json.dumps(jsonable(rows), indent=2, allow_nan=False))
     else:

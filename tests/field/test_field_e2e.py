@@ -1,4 +1,7 @@
-"""The quick scenario end to end with real processes: mock-vehicle, six `shiner-uav agent`s, Zenoh, MAVLink."""
+"""The quick scenario end to end with real processes: mock-vehicle, six `shiner-uav agent`s, Zenoh, MAVLink.
+
+The mock boots as a real ArduCopter does from cold (about 40 s before arming once the mock's
+realistic boot has landed): this is the test on the real timeline, judged on every check."""
 
 from __future__ import annotations
 
@@ -16,7 +19,7 @@ def test_quick_scenario_flies_lands_and_converges(tmp_path: Path) -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "shiner_uav.cli", "field", "--scenario", "quick", "--out", str(out), "--json",
          "--base-port", "18300"],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True, text=True, timeout=280,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads(proc.stdout)  # the summary JSON alone on stdout
@@ -26,10 +29,17 @@ def test_quick_scenario_flies_lands_and_converges(tmp_path: Path) -> None:
     assert summary["guided_timeouts"] == 0
     assert summary["median_distance_end_m"] < summary["median_distance_start_m"]
     assert summary["exit_reason"].startswith("ok")
+    assert set(summary["verdict"]) == {"completed", "landed", "failsafes", "neighbours", "converged", "deadlines",
+                                       "records", "expected"}
+    assert all(c["ok"] for c in summary["verdict"].values()), summary["verdict"]
+    assert summary["verdict"]["neighbours"]["threshold"] == 3.5
+    lo, hi = summary["verdict"]["converged"]["threshold"]
+    assert lo <= summary["median_distance_end_m"] <= hi
     assert summary["positions_source"] == "truth"
     assert summary["steps_reported"] == 6 * 12
     assert set(summary["fraction_within"]) == {"5", "10", "15"}
-    assert summary["sim_envelope"]["seeds"] == 20
+    assert summary["sim_envelope"]["seeds"] == 201
+    assert all(r["problems"] == [] and r["record_steps"] == 12 for r in summary["records"].values())
     for name in ("report.md", "snapshots.png", "convergence.png", "tracks.png", "agent.toml", "mock/truth-0.csv",
                  "mock/events-0.jsonl", "agents/1/agent.log"):
         assert (out / name).is_file(), name
