@@ -26,79 +26,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from shiner_uav.field.decisions import (Decision, Failure, GcsLand, KillAll, Mark, Note, SpawnAgent, SpawnMocks,
+                                        SpawnRouter, StopAgents, StopWorld)
 from shiner_uav.field.output import ids_text
 from shiner_uav.field.records import END_PHASES, START_PHASES, SWARM_PHASES, FieldState
 from shiner_uav.field.scenario import FieldTimeouts
 
+__all__ = ["FlightMonitor", "Decision", "Failure", "GcsLand", "KillAll", "Mark", "Note", "SpawnAgent", "SpawnMocks",
+           "SpawnRouter", "StopAgents", "StopWorld", "LANDING_MODES"]
+
 LANDING_MODES = frozenset({"LAND", "RTL", "SMART_RTL", "AUTO_RTL"})
-
-
-@dataclass(frozen=True)
-class SpawnMocks:
-    pass
-
-
-@dataclass(frozen=True)
-class SpawnRouter:
-    pass
-
-
-@dataclass(frozen=True)
-class SpawnAgent:
-    sysid: int
-
-
-@dataclass(frozen=True)
-class GcsLand:
-    sysid: int
-    reason: str
-
-
-@dataclass(frozen=True)
-class StopAgents:
-    """SIGTERM these agents (they land); SIGKILL after grace_s."""
-
-    sysids: tuple[int, ...]
-    reason: str
-    grace_s: float
-
-
-@dataclass(frozen=True)
-class StopWorld:
-    """Stop the mocks and the router: the flight is over."""
-
-    reason: str
-
-
-@dataclass(frozen=True)
-class KillAll:
-    """SIGKILL every child now (a second signal)."""
-
-
-@dataclass(frozen=True)
-class Mark:
-    """A moment worth a timing and a resource sample (mocks_ready, swarm_start, swarm_end, ...)."""
-
-    name: str
-
-
-@dataclass(frozen=True)
-class Note:
-    text: str
-
-
-Decision = SpawnMocks | SpawnRouter | SpawnAgent | GcsLand | StopAgents | StopWorld | KillAll | Mark | Note
-
-
-@dataclass(frozen=True)
-class Failure:
-    """Something that failed the run: when (monitor time and unix), which vehicle (0: none), what, why."""
-
-    now_s: float
-    unix_s: float
-    sysid: int
-    what: str
-    detail: str
 
 
 @dataclass

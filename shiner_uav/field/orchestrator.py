@@ -107,6 +107,10 @@ class Orchestrator:
             router_port=free_tcp_port() if zenoh == "router" else 0, mock_processes=opts.mock_processes,
             hooks=opts.hooks or probe(), python=opts.python, mock_cmd=opts.mock_cmd, agent_cmd=opts.agent_cmd)
         self.state = FieldState(sysids=self.files.sysids, steps=opts.steps)
+        self.state.notes.extend(self.files.hooks.notes)
+        if spec.mock.boot_scale != 1.0 and not self.files.hooks.boot_scale:
+            self.state.notes.append(f"the mock has no MOCK_BOOT_SCALE: boot_scale {spec.mock.boot_scale:g} not "
+                                    "applied (its own boot timeline runs)")
         exits = {i: set(e.codes) for i, e in spec.exits().items()}
         self.monitor = m.FlightMonitor(self.state, spec.timeouts, spec.rule.dt_s, len(self.files.mock_ranges()),
                                        router=zenoh == "router", expected_exits=exits)
