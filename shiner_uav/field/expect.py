@@ -106,11 +106,11 @@ def _vehicle(sysid: int) -> str:
 
 def _failsafe(e: p.ExpectFailsafe, ev: Evidence) -> tuple[bool, str]:
     hits = [f for f in ev.state.failsafes() if f["source"] == "agent" and _matches(e, f)]
-    kind = e.kind or "any"
     if hits:
         kinds = sorted({f"{f['kind']} -> {f.get('action', '')}" for f in hits})
         return True, f"{len(hits)} failsafe(s) on {_vehicle(e.sysid)}: {', '.join(kinds)}"
-    return not e.required, f"no {kind}{' -> ' + e.action if e.action else ''} failsafe on {_vehicle(e.sysid)}"
+    what = " ".join(x for x in (e.kind, f"-> {e.action}" if e.action else "") if x)
+    return not e.required, f"no failsafe {what} on {_vehicle(e.sysid)}".replace("  ", " ")
 
 
 def _autopilot(e: p.ExpectAutopilot, ev: Evidence) -> tuple[bool, str]:

@@ -2,7 +2,8 @@
 
 A row PASSes when its run's verdict is what the scenario says must happen:
 every check ok, except the checks its `verdict_fails` expectation names, which
-must fail (the dead bus proves the verdict can fail). A scenario that needs a
+must fail (the dead bus proves the verdict can fail), and those it says may fail
+as a consequence. A scenario that needs a
 hook the installed mock or agent does not offer yet (shiner_uav.field.hooks) is
 not flown: its row AWAITS that hook. Files whose names start with "_" are bases
 for the others, not rows.
@@ -47,7 +48,7 @@ def row_of(scenario: Scenario, summary: dict[str, Any] | None, awaits: list[str]
         return {**base, "landed": None, "records_complete": None, "outcome": "not run: awaits " + ", ".join(awaits),
                 "result": "AWAITS", "awaits": awaits, "checks": {}}
     verdict = summary["verdict"]
-    must_fail = {c for e in spec.expect if isinstance(e, p.ExpectVerdictFails) for c in e.checks}
+    must_fail = {c for e in spec.expect if isinstance(e, p.ExpectVerdictFails) for c in e.checks + e.may_also_fail}
     failing = [name for name, c in verdict.items() if not c["ok"]]
     wrong = [name for name in failing if name not in must_fail]
     ok = not wrong and verdict["expected"]["ok"]

@@ -24,6 +24,9 @@ class _Struct(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
     pass
 
 
+CHECKS = ("completed", "landed", "failsafes", "neighbours", "converged", "deadlines", "records", "expected")
+"""The verdict's named checks, in the order they are reported."""
+
 INJECT_ACTIONS = ("agent_kill", "set_mode", "gcs_land", "router_kill", "router_start")
 
 
@@ -180,9 +183,16 @@ class ExpectFaultHit(_Expect, tag="fault_hit"):
 
 
 class ExpectVerdictFails(_Expect, tag="verdict_fails"):
-    """These checks of the verdict fail (and only these): the run proves the verdict can fail."""
+    """These checks of the verdict fail (the run proves the verdict can fail); the checks of may_also_fail
+    may fail too, as a consequence; every other check must pass."""
 
     checks: list[str]
+    may_also_fail: list[str] = []
+
+    def __post_init__(self) -> None:
+        unknown = [c for c in self.checks + self.may_also_fail if c not in CHECKS or c == "expected"]
+        if unknown or not self.checks:
+            raise ValueError(f"`checks` must name checks of the verdict ({', '.join(CHECKS[:-1])}), got {unknown}")
 
 
 Expectation = Union[ExpectFailsafe, ExpectAutopilot, ExpectExit, ExpectGcsLanded, ExpectRecordGap, ExpectArmsMax,
@@ -196,10 +206,6 @@ def exit_expectations(expect: list[Expectation]) -> dict[int, ExpectExit]:
 
 
 # -- verdict thresholds -------------------------------------------------------------------------------
-
-
-CHECKS = ("completed", "landed", "failsafes", "neighbours", "converged", "deadlines", "records", "expected")
-"""The verdict's named checks, in the order they are reported."""
 
 
 class VerdictConfig(_Struct):

@@ -20,7 +20,7 @@ def tiny_scenario(tmp_path: Path) -> Path:
     """The quick scenario cut down to 4 vehicles, 10 steps of 0.2 s, judged as the stand-ins fly (a path)."""
     text = (config_dir() / "field" / "quick.toml").read_text()
     for old, new in (("steps = 12", "steps = 10"), ("dt_s = 1.5", "dt_s = 0.2"), ("vehicles = 6", "vehicles = 4"),
-                     ('convergence = "envelope"', 'convergence = "margin"'), ("envelope_seeds = 200", "envelope_seeds = 0"),
+                     ('convergence = "envelope"', 'convergence = "margin"'), ("envelope_seeds = 400", "envelope_seeds = 0"),
                      ("neighbours_mean_min = 3.5", "neighbours_mean_min = 1.5")):
         assert old in text, old
         text = text.replace(old, new)

@@ -38,7 +38,7 @@ def test_quick_scenario_flies_lands_and_converges(tmp_path: Path) -> None:
     assert summary["positions_source"] == "truth"
     assert summary["steps_reported"] == 6 * 12
     assert set(summary["fraction_within"]) == {"5", "10", "15"}
-    assert summary["sim_envelope"]["seeds"] == 201
+    assert summary["sim_envelope"]["seeds"] == 401
     assert all(r["problems"] == [] and r["record_steps"] == 12 for r in summary["records"].values())
     for name in ("report.md", "snapshots.png", "convergence.png", "tracks.png", "agent.toml", "mock/truth-0.csv",
                  "mock/events-0.jsonl", "agents/1/agent.log"):

@@ -34,6 +34,7 @@ def test_a_row_passes_when_the_verdict_is_what_must_happen() -> None:
 def test_the_dead_bus_row_passes_only_when_the_neighbours_check_fails() -> None:
     sc = load_scenario("faults/zenoh-dead")
     assert row_of(sc, fake_summary({"neighbours": "0.00 neighbours"}), [], 1.0)["result"] == "PASS"
+    assert row_of(sc, fake_summary({"neighbours": "0.00", "converged": "21 m"}), [], 1.0)["result"] == "PASS"
     assert row_of(sc, fake_summary({"neighbours": "0.00", "expected": "x"}), [], 1.0)["result"] == "FAIL"
     assert row_of(sc, fake_summary({"neighbours": "0.00", "landed": "3/4"}), [], 1.0)["result"] == "FAIL"
 
