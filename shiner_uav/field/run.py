@@ -18,15 +18,18 @@ from shiner_uav.field.records import Truth, load_truth, mock_clock_offset_s, ste
 from shiner_uav.field.report import animation_gif, convergence_png, report_md, snapshots_png, tracks_png
 from shiner_uav.field.scenario import Scenario, agent_config_table
 from shiner_uav.field.summary import build_summary
-from shiner_uav.sim.flight import FlightModel
+from shiner_uav.sim.flight import FlightModel, InfoAge
 
 
 def flight_model(scenario: Scenario, vehicles: int, autopilot: str) -> FlightModel:
-    """What flying does to this scenario's steps: the agents' limits and fence, the mock's response."""
+    """What flying does to this scenario's steps: the agents' limits and fence, the mock's response, and
+    how old the agents' information is (half a period of the telemetry, bus and sensor streams)."""
     spec = scenario.spec
     cfg = agent_config_from_dict(agent_config_table(scenario, vehicles), f"{scenario.path}: agent config")
     return FlightModel(dt_s=spec.rule.dt_s, limits=cfg.limits, fence=cfg.fence,
-                       vehicle=vehicle_response(autopilot, dict(spec.mock.params)))
+                       vehicle=vehicle_response(autopilot, dict(spec.mock.params)),
+                       age=InfoAge.of_rates(cfg.telemetry.stream_rate_hz, cfg.bus.publish_rate_hz,
+                                            spec.mock.sensor_rate_hz))
 
 
 def analyse(scenario: Scenario, opts: FieldOptions, result: RunResult) -> tuple[Truth, Convergence, Envelope | None]:

@@ -10,8 +10,12 @@ from WPNAV_SPEED / WPNAV_ACCEL, ArduCopter/mode_guided.cpp pva_control_start;
 PX4 from MPC_XY_VEL_MAX / MPC_ACC_HOR). The realised step is the integral of
 that motion over dt, and the next step starts from where the vehicle really is,
 still moving. So the noise of consecutive steps is partly averaged away and
-large steps are cut short; the envelope of `simulate_flown` is the envelope
-of what flies.
+large steps are cut short. And what an agent knows at its step is a little old:
+its own position from the last GLOBAL_POSITION_INT, its neighbours' from their
+last state message, its brightness from the last sensor message (`InfoAge`,
+half the period of each stream on average); the rule gets those, each vehicle
+where it was that long ago. The envelope of `simulate_flown` is the envelope of
+what flies.
 
 Positions (north_m, east_m) in the swarm frame; no wall clock.
 """
@@ -27,7 +31,8 @@ from shiner_uav.agent.config import FenceConfig, LimitsConfig
 from shiner_uav.agent.controller import Fence, limit_horizontal
 from shiner_uav.core.fields import Field
 from shiner_uav.core.params import RuleParams
-from shiner_uav.sim.simulator import NoiseSource, swarm_step
+from shiner_uav.core.rule import Noise, shiner_step
+from shiner_uav.sim.simulator import NoiseSource
 
 
 @dataclass(frozen=True)
@@ -48,13 +53,52 @@ class VehicleResponse:
 
 
 @dataclass(frozen=True)
+class InfoAge:
+    """How old (s) an agent's own position, its neighbours' positions and its sensor value are at a step."""
+
+    own_s: float = 0.0
+    neighbour_s: float = 0.0
+    sensor_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("own_s", "neighbour_s", "sensor_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"`{name}` must be >= 0, got {value}")
+
+    @classmethod
+    def of_rates(cls, position_hz: float, publish_hz: float, sensor_hz: float) -> InfoAge:
+        """Mean ages of periodic streams: half a period each."""
+        return cls(own_s=0.5 / position_hz, neighbour_s=0.5 / publish_hz, sensor_s=0.5 / sensor_hz)
+
+
+@dataclass(frozen=True)
 class FlightModel:
-    """Everything between the rule's displacement and the realised step."""
+    """Everything between the vehicles' state and the realised step."""
 
     dt_s: float
     limits: LimitsConfig
     fence: FenceConfig
     vehicle: VehicleResponse = VehicleResponse()
+    age: InfoAge = InfoAge()
+
+
+def seen_displacement(positions_m: np.ndarray, velocity_ne: np.ndarray, field: Field, params: RuleParams,
+                      noise: Noise, age: InfoAge) -> np.ndarray:
+    """(N, 2) rule displacements (core.rule, all agents at once) from what each agent knows at its step:
+    positions and brightness `age` old (each vehicle where it was, at its current velocity)."""
+    own = positions_m - velocity_ne * age.own_s
+    seen = positions_m - velocity_ne * age.neighbour_s
+    brightness = field.brightness(positions_m - velocity_ne * age.sensor_s)
+    if params.effective_weight > 0.0 and len(positions_m) > 1:
+        offsets = seen[None, :, :] - own[:, None, :]  # (owner, other, 2)
+        near = np.hypot(offsets[..., 0], offsets[..., 1]) <= params.radius_m
+        np.fill_diagonal(near, False)
+        owner, other = np.nonzero(near)
+        pair = offsets[owner, other]
+    else:
+        owner, pair = np.empty(0, dtype=np.intp), np.empty((0, 2))
+    return shiner_step(brightness, owner, pair, params, noise)
 
 
 def respond(velocity_ne: np.ndarray, setpoint_ne: np.ndarray, vehicle: VehicleResponse,
@@ -91,8 +135,8 @@ def simulate_flown(start_m: np.ndarray, field: Field, params: RuleParams, steps:
     """(steps + 1, N, 2) positions at the start of each step and after the last, as flown.
 
     The agents start hovering (velocity zero); each step the rule (core, all agents at once)
-    gives a displacement, the agents' limits turn it into a setpoint, the vehicles follow it
-    for dt_s.
+    gives a displacement from what the agents know, their limits turn it into a setpoint, the
+    vehicles follow it for dt_s.
     """
     return simulate_flown_seeds(start_m, field, params, steps, [noise], model)[0]
 
@@ -110,9 +154,11 @@ def simulate_flown_seeds(start_m: np.ndarray, field: Field, params: RuleParams, 
     history = np.empty((runs, steps + 1, n, 2))
     history[:, 0] = positions
     for k in range(steps):
+        seen_velocity = velocity.reshape(runs, n, 2)
         for r, noise in enumerate(noises):
-            displacement = swarm_step(positions[r], field, params, noise(n)) - positions[r]
-            commanded[r] = setpoints(displacement, positions[r], commanded[r], model, fence)
+            displacement = seen_displacement(positions[r], seen_velocity[r], field, params, noise(n), model.age)
+            own = positions[r] - seen_velocity[r] * model.age.own_s
+            commanded[r] = setpoints(displacement, own, commanded[r], model, fence)
         moved, velocity = respond(velocity, commanded.reshape(-1, 2), model.vehicle, model.dt_s)
         positions = positions + moved.reshape(runs, n, 2)
         history[:, k + 1] = positions
