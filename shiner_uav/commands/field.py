@@ -1,4 +1,7 @@
-"""`shiner-uav field`: fly a whole swarm of mock vehicles, one agent process each, and report."""
+"""`shiner-uav field`: fly a whole swarm of mock vehicles, one agent process each, judge it, and report.
+
+The exit status is 0 only when every check of the verdict passes (summary.json "verdict"); `--matrix`
+flies every fault scenario of configs/field/faults/ and writes matrix.md and matrix.json."""
 
 from __future__ import annotations
 
@@ -15,7 +18,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "field", help="multi-vehicle mock field test: mock vehicles + one agent process per vehicle",
         description=__doc__,
     )
-    p.add_argument("--scenario", default="quick", help="NAME (configs/field/NAME.toml) or PATH (default quick)")
+    p.add_argument("--scenario", default="quick", help="NAME (configs/field/NAME.toml, e.g. quick or faults/link-cut) or PATH (default quick)")
     p.add_argument("--vehicles", type=int, help="number of vehicles (default: the scenario's)")
     p.add_argument("--steps", type=int, help="rule steps T (default: the scenario's)")
     p.add_argument("--out", type=Path, help="output directory (default field-out/<scenario>)")

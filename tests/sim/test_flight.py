@@ -52,3 +52,25 @@ def test_flown_steps_are_shorter_and_the_seeds_fly_side_by_side_as_alone() -> No
     assert steps.max() <= 5.0 * 1.5 + 1e-9  # the autopilot's WPNAV_SPEED, not the rule, bounds a step
     first = np.hypot(*(simulate(START, field, PARAMS, 1, per_agent_noise(1, range(1, 5)))[1] - START).T)
     assert np.all(steps[0, 0] < first)  # the first step starts from a hover: the lag takes its toll
+
+
+def test_what_the_agents_know_at_a_step_is_a_little_old() -> None:
+    from shiner_uav.core.rule import draw_noise, shiner_step
+    from shiner_uav.sim.flight import InfoAge, seen_displacement
+    from shiner_uav.sim.simulator import swarm_step
+
+    field = ConeField()
+    noise = draw_noise(np.random.default_rng(5), 4)
+    fresh = seen_displacement(START, np.zeros((4, 2)), field, PARAMS, noise, InfoAge())
+    np.testing.assert_allclose(fresh, swarm_step(START, field, PARAMS, noise) - START, atol=1e-12)
+    moving = np.array([[5.0, 0.0]] * 4)
+    old = seen_displacement(START, moving, field, PARAMS, noise, InfoAge(own_s=0.1, neighbour_s=0.1, sensor_s=0.2))
+    seen = START - moving * 0.1  # everyone 0.1 s old: the same offsets, the brightness of 0.2 s ago
+    expected = swarm_step(seen, field, PARAMS, noise) - seen
+    b_old = field.brightness(START - moving * 0.2)
+    owner, other = np.nonzero(np.hypot(*(seen[None] - seen[:, None]).transpose(2, 0, 1)) <= 15.0)
+    keep = owner != other
+    direct = shiner_step(b_old, owner[keep], (seen[other] - seen[owner])[keep], PARAMS, noise)
+    np.testing.assert_allclose(old, direct, atol=1e-12)
+    assert not np.allclose(old, expected)  # the brightness is older than the positions
+    assert InfoAge.of_rates(10.0, 5.0, 5.0) == InfoAge(own_s=0.05, neighbour_s=0.1, sensor_s=0.1)
