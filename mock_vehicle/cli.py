@@ -12,13 +12,17 @@ from typing import Sequence
 
 from mock_vehicle.autopilot import FLAVOURS
 from mock_vehicle.faults import FaultSpec, load_fault_plan
-from mock_vehicle.params import ARDUPILOT, PX4
+from mock_vehicle.params import ARDUPILOT, PX4, ParamError, ParamStore
 from mock_vehicle.server import Server, ServerConfig, load_signing_key, parse_endpoint
 from shiner_uav.config import ConfigError, decode, load_toml
 
 PROG = "mock-vehicle"
 DEFAULT_ORIGIN = "-35.363261,149.165230,584"
 GRID_SPACING_M = 5.0
+# Without --field the onboard sensor still reads a field: the paper's cone, darkest 50 m
+# from the origin (30 m north, 40 m east), brightness rising 0.2 per metre from there.
+DEFAULT_FIELD_CENTRE_NE_M = (30.0, 40.0)
+DEFAULT_FIELD_SLOPE = 0.2
 
 
 class CliError(Exception):
@@ -41,7 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--origin", default=DEFAULT_ORIGIN, metavar="LAT,LON,ALT", help="reference point of the field / NED frame (ground level)")
     p.add_argument("--spawn", metavar="N,E", help="start (and home) of the vehicle, metres from the origin")
     p.add_argument("--layout", metavar="PATH", help="TOML with spawn_ne_m = [[n, e], ...], one row per vehicle")
-    p.add_argument("--field", metavar="NAME|PATH", help="environment field sensed by the vehicles (shiner_uav core field)")
+    p.add_argument("--field", metavar="NAME|PATH|none", help="environment field sensed by the vehicles (shiner_uav core "
+                   "field); default: a cone darkest at 30 m N, 40 m E of the origin, 0.2 per m; 'none': no sensor")
     p.add_argument("--sensor-name", default="LIGHT", help="NAMED_VALUE_FLOAT name (<= 10 chars)")
     p.add_argument("--sensor-rate-hz", type=float, default=5.0, help="sensor message rate")
     p.add_argument("--record", metavar="PATH", help="ground-truth CSV")
@@ -49,6 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--events", metavar="PATH", help="autopilot events as JSON lines")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="initial parameter value (repeatable)")
     p.add_argument("--signing-key", metavar="PATH", help="MAVLink 2 signing key (32 raw bytes, 64 hex digits, or a passphrase)")
+    p.add_argument("--signing-usb-link", type=int, metavar="N", help="link N (0 = first --mavlink) is a USB port: "
+                   "it accepts unsigned packets in signing mode, as ArduPilot's channel 0")
     p.add_argument("--faults", metavar="PATH", help="fault injection TOML (see mock_vehicle/faults.py)")
     p.add_argument("--loss-rx", type=float, help="fault: probability of dropping each received packet")
     p.add_argument("--loss-tx", type=float, help="fault: probability of dropping each sent packet")
@@ -74,6 +81,7 @@ def _pair(text: str, flag: str) -> tuple[float, float]:
 
 def _params(items: Sequence[str], flavour: str) -> dict[str, float]:
     table = PX4 if flavour == "px4" else ARDUPILOT
+    store = ParamStore(table, bytewise=False)
     out: dict[str, float] = {}
     for item in items:
         name, sep, value = item.partition("=")
@@ -86,9 +94,10 @@ def _params(items: Sequence[str], flavour: str) -> dict[str, float]:
             number = float(value)
         except ValueError:
             raise CliError(f"--param {name}: not a number: {value!r}") from None
-        if not math.isfinite(number):
-            raise CliError(f"--param {name}: must be finite, got {value!r}")
-        out[name] = number
+        try:
+            out[name] = store.check(name, number)
+        except ParamError as exc:
+            raise CliError(f"--param {exc}") from None
     return out
 
 
@@ -155,7 +164,11 @@ def make_config(args: argparse.Namespace) -> ServerConfig:
             raise CliError(f"{flag} must be a number >= {low:g} and > 0, got {value}")
     params = _params(args.param, args.autopilot)
     field_obj = None
-    if args.field:
+    if args.field is None:
+        from shiner_uav.core.fields import ConeField
+
+        field_obj = ConeField(centre_ne_m=DEFAULT_FIELD_CENTRE_NE_M, slope=DEFAULT_FIELD_SLOPE)
+    elif args.field.lower() != "none":
         from shiner_uav.core.fields import load_field
 
         try:
@@ -179,6 +192,8 @@ def make_config(args: argparse.Namespace) -> ServerConfig:
     faults = None
     if args.faults or any(v is not None for v in (args.loss_rx, args.loss_tx, args.latency_s, args.die_at_s)):
         faults = load_fault_plan(args.faults, flags, args.seed)
+    if args.signing_usb_link is not None and not 0 <= args.signing_usb_link < len(endpoints):
+        raise CliError(f"--signing-usb-link must name one of the {len(endpoints)} --mavlink links (0..{len(endpoints) - 1})")
     for path_flag in ("record", "events"):
         value = getattr(args, path_flag)
         if value and not Path(value).resolve().parent.is_dir():
@@ -187,7 +202,8 @@ def make_config(args: argparse.Namespace) -> ServerConfig:
         sysid=args.sysid, count=args.count, flavour=args.autopilot, endpoints=endpoints, origin=origin, spawn_ne_m=spawn,
         params=params, field_obj=field_obj, sensor_name=args.sensor_name, sensor_rate_hz=args.sensor_rate_hz,
         record_path=Path(args.record) if args.record else None, record_rate_hz=args.record_rate_hz,
-        events_path=Path(args.events) if args.events else None, signing_key=signing_key, faults=faults,
+        events_path=Path(args.events) if args.events else None, signing_key=signing_key,
+        signing_usb_link=args.signing_usb_link, faults=faults,
         seed=args.seed if args.seed is not None else 0, tick_hz=args.tick_hz, physics_hz=args.physics_hz,
     )
 

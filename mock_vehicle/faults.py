@@ -13,8 +13,11 @@ File format (every key optional; times in seconds after the mock started)::
     gps_glitch = [{start_s = 20.0, end_s = 25.0, north_m = 30.0, east_m = 0.0}]
     sensor_dropout = [[40.0, 45.0]] # NAMED_VALUE_FLOAT not sent
     sensor_stuck = [[50.0, 60.0]]   # sensor value frozen
+    sensor_nan = [[70.0, 75.0]]     # NAMED_VALUE_FLOAT value NaN
     battery_extra_a = 5.0           # extra current draw, A
     die_at_s = 90.0                 # the vehicle stops answering (and falls)
+    reboot_at_s = 60.0              # the autopilot reboots: silent ~3 s (motors off), then boots
+                                    # again disarmed in its boot mode, timeline from zero, no home
     [vehicle.3]                     # overrides for sysid 3 (same keys)
     die_at_s = 45.0
 """
@@ -59,19 +62,21 @@ class FaultSpec(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields
     gps_glitch: list[Glitch] | None = None
     sensor_dropout: list[tuple[float, float]] | None = None
     sensor_stuck: list[tuple[float, float]] | None = None
+    sensor_nan: list[tuple[float, float]] | None = None
     battery_extra_a: float | None = None
     die_at_s: float | None = None
+    reboot_at_s: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("loss_rx", "loss_tx"):
             value = getattr(self, name)
             if value is not None and not (0.0 <= value <= 1.0):
                 raise ValueError(f"`{name}` must be a probability in [0, 1], got {value}")
-        for name in ("latency_s", "jitter_s", "battery_extra_a", "die_at_s"):
+        for name in ("latency_s", "jitter_s", "battery_extra_a", "die_at_s", "reboot_at_s"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"`{name}` must be finite and >= 0, got {value}")
-        for name in ("outages", "gps_loss", "sensor_dropout", "sensor_stuck"):
+        for name in ("outages", "gps_loss", "sensor_dropout", "sensor_stuck", "sensor_nan"):
             for window in getattr(self, name) or []:
                 _check_window(window, name)
 
@@ -107,8 +112,10 @@ class VehicleFaults:
         self.gps_glitch = list(spec.gps_glitch or [])
         self.sensor_dropout = list(spec.sensor_dropout or [])
         self.sensor_stuck = list(spec.sensor_stuck or [])
+        self.sensor_nan_windows = list(spec.sensor_nan or [])
         self.battery_extra_a = spec.battery_extra_a or 0.0
         self.die_at_s = spec.die_at_s
+        self.reboot_at_s = spec.reboot_at_s
         self._rng = random.Random(seed * 1_000_003 + sysid)
         self.any_link_fault = bool(self.loss_rx or self.loss_tx or self.latency_s or self.jitter_s or self.outages)
 
@@ -146,6 +153,10 @@ class VehicleFaults:
     def sensor_dropped(self, t_s: float) -> bool:
         """Sensor silent at t_s."""
         return bool(self.sensor_dropout) and _inside(self.sensor_dropout, t_s)
+
+    def sensor_nan(self, t_s: float) -> bool:
+        """Sensor value NaN at t_s."""
+        return bool(self.sensor_nan_windows) and _inside(self.sensor_nan_windows, t_s)
 
     def sensor_stuck_at(self, t_s: float) -> float | None:
         """Start of the stuck window containing t_s, or None."""

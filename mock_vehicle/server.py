@@ -22,13 +22,14 @@ from typing import IO, Any, Callable
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mock_vehicle import wire
 from mock_vehicle.autopilot import Autopilot
 from mock_vehicle.faults import FaultPlan, VehicleFaults
 from mock_vehicle.physics import Fleet
+from mock_vehicle.signing import ONE_MINUTE, REJECTIONS, SigningPolicy, load_key_bytes, signing_timestamp_now
 from shiner_uav.core.geodesy import GeoPoint
 
 RECORD_COLUMNS = ["time_s", "sysid", "north_m", "east_m", "down_m", "vn_mps", "ve_mps", "vd_mps", "mode", "armed", "brightness"]
-SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink 2 signing timestamps count 10 us units from 2015-01-01
 
 
 @dataclass(frozen=True)
@@ -72,116 +73,115 @@ def parse_endpoint(text: str) -> Endpoint:
 
 def load_signing_key(path: str | Path) -> bytes:
     """A 32-byte key: a raw 32-byte file, 64 hex digits, or else SHA-256 of the text (MAVProxy passphrase)."""
-    import hashlib
-
-    data = Path(path).read_bytes()
-    if len(data) == 32:
-        return data
-    text = data.decode("utf-8", errors="replace").strip()
     try:
-        key = bytes.fromhex(text)
-        if len(key) == 32:
-            return key
-    except ValueError:
-        pass
-    if not text:
-        raise ValueError(f"signing key file {path} is empty")
-    return hashlib.sha256(text.encode()).digest()
-
-
-def signing_timestamp_now() -> int:
-    """MAVLink 2 signing timestamp for now (10 us units since 2015-01-01)."""
-    return int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000)
+        return load_key_bytes(Path(path).read_bytes())
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
 
 
 class Link:
     """One endpoint of one vehicle: parser, encoder, transport and counters."""
 
-    def __init__(self, host: VehicleHost, link_id: int, endpoint: Endpoint, signing_key: bytes | None) -> None:
+    def __init__(self, host: VehicleHost, link_id: int, endpoint: Endpoint) -> None:
         self.host = host
         self.link_id = link_id
         self.endpoint = endpoint
-        self.mav = mavlink.MAVLink(None, srcSystem=host.autopilot.sysid, srcComponent=1)
-        self.mav.robust_parsing = True
-        if signing_key is not None:
-            self.mav.signing.secret_key = signing_key
-            self.mav.signing.sign_outgoing = True
-            self.mav.signing.link_id = link_id
-            self.mav.signing.timestamp = signing_timestamp_now()
+        self.tx = mavlink.MAVLink(None, srcSystem=host.autopilot.sysid, srcComponent=1)
+        self.tx.signing = host.signing.tx  # one key and one timestamp for every link (GCS_Signing.cpp)
+        self.rx = self.new_parser()
         self.transport: Any = None
         self.peer: tuple[str, int] | None = None
         self.tcp_writers: list[asyncio.StreamWriter] = []
 
+    @staticmethod
+    def new_parser() -> Any:
+        """A pymavlink parser with its own signature check off (signing.py checks)."""
+        mav = mavlink.MAVLink(None)
+        mav.robust_parsing = True
+        return mav
+
     # -- output --
-    def encode(self, msg: Any) -> bytes:
-        """Pack with this link's sequence number (and signature)."""
-        buf = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) % 256
+    def encode(self, msg: Any) -> bytes | None:
+        """Pack with this link's sequence number (and signature); fields clamped to their types; None if impossible."""
+        counters = self.host.counters
+        try:
+            buf, clamped = wire.pack(msg, self.tx)
+        except wire.EncodeError as exc:
+            counters["encode_errors"] += 1
+            self.host.server.log_error(f"sysid {self.host.autopilot.sysid}: cannot encode {exc}")
+            return None
+        if clamped:
+            counters["encode_clamped"] += 1
+        self.tx.seq = (self.tx.seq + 1) % 256
         return buf
 
     def write(self, buf: bytes) -> None:
         """Send raw bytes to the peer(s) now."""
-        if self.endpoint.kind == "tcpin":
-            for w in list(self.tcp_writers):
-                if w.is_closing():
-                    self.tcp_writers.remove(w)
-                else:
-                    w.write(buf)
-            return
-        if self.transport is None or self.transport.is_closing():
-            return
         try:
+            if self.endpoint.kind == "tcpin":
+                for w in list(self.tcp_writers):
+                    if w.is_closing():
+                        self.tcp_writers.remove(w)
+                    else:
+                        w.write(buf)
+                return
+            if self.transport is None or self.transport.is_closing():
+                return
             if self.endpoint.kind == "udpout":
                 self.transport.sendto(buf)  # connected socket
             elif self.peer is not None:
                 self.transport.sendto(buf, self.peer)
-        except OSError:
+        except (OSError, RuntimeError):
             self.host.counters["send_errors"] += 1
 
     # -- input --
     def feed(self, data: bytes, stream: bool, parser: Any = None, addr: tuple[str, int] | None = None) -> None:
-        """Parse received bytes and hand the messages to the autopilot.
+        """Parse received bytes and hand the accepted messages to the autopilot.
 
-        A udpin link replies to the address of the last datagram that held a valid
-        message (garbage or rejected packets do not move the reply address).
+        A udpin link replies to the address of the last datagram that held an accepted
+        message (garbage, unsigned or rejected packets do not move the reply address).
         """
         host = self.host
         now = time.monotonic()
-        mav = parser or self.mav
+        mav = parser or self.rx
+        counters = host.counters
         try:
             msgs = mav.parse_buffer(data) or []
         except Exception:  # pymavlink raises a few non-MAVError exceptions on odd input
             msgs = []
-            host.counters["bad_data"] += 1
+            counters["bad_data"] += 1
             stream = False
         if not stream and mav.buf_len() > 0:
-            host.counters["truncated"] += 1  # a datagram ends mid-frame: drop the tail
+            counters["truncated"] += 1  # a datagram ends mid-frame: drop the tail
         if not stream:
             mav.buf = bytearray()
             mav.buf_index = 0
             mav.expected_length = mavlink.HEADER_LEN_V1 + 2
         ap = host.autopilot
+        signing = host.signing
         good = 0
         for m in msgs:
             mtype = m.get_type()
             if mtype == "BAD_DATA":
-                reason = getattr(m, "reason", "")
-                if "signature" in reason:
-                    host.counters["bad_signature"] += 1
-                    ap.report_rejected_signature()
-                else:
-                    host.counters["bad_data"] += 1
+                counters["bad_data"] += 1
                 continue
             if mtype.startswith("UNKNOWN"):
-                host.counters["unknown_msgid"] += 1
+                counters["unknown_msgid"] += 1
                 continue
+            if signing.enabled:
+                try:
+                    rejected = signing.check(bytes(m.get_msgbuf()), m.get_msgId(), self.link_id)
+                except Exception:
+                    rejected = "bad_signature"
+                if rejected is not None:
+                    continue
             good += 1
             if addr is not None and good == 1:
                 self.peer = addr
             try:
                 ap.receive(m, now, self.link_id)
             except Exception as exc:  # a bug must not take down the other vehicles
-                host.counters["handler_errors"] += 1
+                counters["handler_errors"] += 1
                 host.server.log_error(f"sysid {ap.sysid}: error handling {mtype}: {exc!r}")
         host.flush()
 
@@ -191,6 +191,13 @@ class _UdpProtocol(asyncio.DatagramProtocol):
         self.link = link
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        try:
+            self._received(data, addr)
+        except Exception as exc:  # never let one datagram end the process
+            self.link.host.counters["handler_errors"] += 1
+            self.link.host.server.log_error(f"datagram from {addr}: {exc!r}")
+
+    def _received(self, data: bytes, addr: tuple[str, int]) -> None:
         link = self.link
         host = link.host
         if host.autopilot.dead:
@@ -218,15 +225,34 @@ class _UdpProtocol(asyncio.DatagramProtocol):
 class VehicleHost:
     """An autopilot with its links and faults."""
 
-    def __init__(self, server: Server, autopilot: Autopilot, endpoints: list[Endpoint], signing_key: bytes | None, faults: VehicleFaults | None) -> None:
+    def __init__(self, server: Server, autopilot: Autopilot, endpoints: list[Endpoint], signing_key: bytes | None,
+                 faults: VehicleFaults | None, usb_link: int | None = None) -> None:
         self.server = server
         self.autopilot = autopilot
         self.faults = faults
-        self.links = [Link(self, i, ep, signing_key) for i, ep in enumerate(endpoints)]
+        self.signing = SigningPolicy(usb_link)
+        if signing_key is not None:  # a key provisioned earlier (SETUP_SIGNING stores it across boots)
+            autopilot.signing_key = signing_key
+            autopilot.signing_timestamp = signing_timestamp_now()
+            self.signing.set_key(signing_key, autopilot.signing_timestamp)
+        self.links = [Link(self, i, ep) for i, ep in enumerate(endpoints)]
         self.counters: dict[str, int] = {
-            "packets_in": 0, "packets_out": 0, "bad_data": 0, "truncated": 0, "bad_signature": 0, "unknown_msgid": 0,
-            "dropped_rx": 0, "dropped_tx": 0, "send_errors": 0, "socket_errors": 0, "handler_errors": 0,
+            "packets_in": 0, "packets_out": 0, "bad_data": 0, "truncated": 0, "unknown_msgid": 0, "dropped_rx": 0,
+            "dropped_tx": 0, "send_errors": 0, "socket_errors": 0, "handler_errors": 0, "encode_errors": 0,
+            "encode_clamped": 0,
         }
+
+    def apply_signing(self) -> None:
+        """A SETUP_SIGNING was accepted: the key and timestamp (+60 s, GCS_Signing.cpp) take effect on every link."""
+        ap = self.autopilot
+        ap.signing_changed = False
+        if ap.signing_key is None:
+            self.signing.set_key(None, 0)
+            return
+        timestamp = ap.signing_timestamp + ONE_MINUTE
+        if ap.estimator.gps_present:  # update_signing_timestamp: GPS time moves it forward
+            timestamp = max(timestamp, signing_timestamp_now())
+        self.signing.set_key(ap.signing_key, timestamp)
 
     def dispatch(self, out: list[tuple[int | None, Any]]) -> None:
         """Encode and send the autopilot's output (None = every link)."""
@@ -240,6 +266,8 @@ class VehicleHost:
             links = self.links if link_id is None else self.links[link_id:link_id + 1]
             for link in links:
                 buf = link.encode(msg)
+                if buf is None:
+                    continue
                 self.counters["packets_out"] += 1
                 if lossy:
                     if faults.drop_tx(t_rel):
@@ -258,7 +286,13 @@ class VehicleHost:
             out = ap.outbox
             ap.outbox = []
             self.dispatch(out)
+        if ap.signing_changed:
+            self.apply_signing()
         self.server.drain_events(ap)
+
+    def signing_counters(self) -> dict[str, int]:
+        """Rejected packets by kind (unsigned, bad_signature, replay, old_timestamp, no_signing_streams)."""
+        return dict(self.signing.counters)
 
 
 @dataclass
@@ -279,6 +313,7 @@ class ServerConfig:
     record_rate_hz: float = 10.0
     events_path: Path | None = None
     signing_key: bytes | None = None
+    signing_usb_link: int | None = None  # this link accepts unsigned packets (ArduPilot's channel 0, USB)
     faults: FaultPlan | None = None
     seed: int = 0
     tick_hz: float = 50.0
@@ -313,8 +348,10 @@ class Server:
             ap = Autopilot(
                 sysid, cfg.flavour, self.fleet.body(k), cfg.origin, params=cfg.params, field=brightness,
                 sensor_name=cfg.sensor_name, sensor_rate_hz=cfg.sensor_rate_hz, faults=faults, start_s=self.t0,
+                links=tuple(range(len(cfg.endpoints))), unix_time_offset_s=self.unix_t0 - self.t0,
             )
-            self.hosts.append(VehicleHost(self, ap, [ep.shifted(k) for ep in cfg.endpoints], cfg.signing_key, faults))
+            self.hosts.append(VehicleHost(self, ap, [ep.shifted(k) for ep in cfg.endpoints], cfg.signing_key, faults,
+                                          cfg.signing_usb_link))
         self._events_fh: IO[str] | None = None
         self._record_fh: IO[str] | None = None
         self._record_writer: Any = None
@@ -358,9 +395,7 @@ class Server:
             raise OSError(f"cannot open {ep}: {exc.strerror or exc}") from None
 
     async def _tcp_client(self, link: Link, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        parser = mavlink.MAVLink(None, srcSystem=link.mav.srcSystem, srcComponent=1)
-        parser.robust_parsing = True
-        parser.signing = link.mav.signing
+        parser = Link.new_parser()
         link.tcp_writers.append(writer)
         try:
             while True:
@@ -422,11 +457,12 @@ class Server:
             ap = host.autopilot
             try:
                 out = ap.tick(now)
-            except Exception as exc:
+                host.dispatch(out)
+            except Exception as exc:  # a bug must not take down the other vehicles
                 host.counters["handler_errors"] += 1
                 self.log_error(f"sysid {ap.sysid}: tick error: {exc!r}")
-                out = []
-            host.dispatch(out)
+            if ap.signing_changed:
+                host.apply_signing()
             self.drain_events(ap)
 
     def drain_events(self, ap: Autopilot) -> None:
@@ -491,7 +527,7 @@ class Server:
         """Sum of every vehicle's transport and autopilot counters."""
         total: dict[str, int] = {}
         for host in self.hosts:
-            for d in (host.counters, host.autopilot.counters):
+            for d in (host.counters, host.autopilot.counters, host.signing.counters):
                 for k, v in d.items():
                     total[k] = total.get(k, 0) + v
         return total

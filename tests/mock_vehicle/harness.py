@@ -15,6 +15,10 @@ from shiner_uav.core.geodesy import GeoPoint
 
 ORIGIN = GeoPoint(lat_deg=-35.363261, lon_deg=149.165230, alt_m=584.0)
 NAN = math.nan
+UNIX_OFFSET_S = 1_800_000_000.0  # the fake clock's unix time at t = 0
+FAST_BOOT = 0.01  # MOCK_BOOT_SCALE for tests that do not exercise the boot: ArduPilot uses GPS at 0.4 s
+# the stream set a companion typically asks for, Hz (msg id -> rate)
+STREAMS_HZ = {1: 1.0, 2: 1.0, 24: 2.0, 30: 4.0, 32: 5.0, 33: 5.0, 74: 2.0, 147: 1.0, 245: 1.0, 242: 0.5, 193: 1.0}
 
 
 class Harness:
@@ -28,16 +32,28 @@ class Harness:
         field: Callable[[float, float], float] | None = None,
         faults: VehicleFaults | None = None,
         sysid: int = 1,
+        ready: bool = True,
+        links: tuple[int, ...] = (0,),
     ) -> None:
+        """ready: advance the clock until the EKF uses the GPS (boot at MOCK_BOOT_SCALE FAST_BOOT unless given)."""
         self.fleet = Fleet(np.array([[spawn_ne_m[0], spawn_ne_m[1], 0.0]]))
-        merged = {"MOCK_GPS_FIX_S": 0.0}
+        merged = {"MOCK_BOOT_SCALE": FAST_BOOT}
         merged.update(params or {})
-        self.ap = Autopilot(sysid, flavour, self.fleet.body(0), ORIGIN, params=merged, field=field, faults=faults, start_s=0.0)
+        self.ap = Autopilot(sysid, flavour, self.fleet.body(0), ORIGIN, params=merged, field=field, faults=faults,
+                            start_s=0.0, links=links, unix_time_offset_s=UNIX_OFFSET_S)
         self.sysid = sysid
         self.t = 0.0
         self.gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
         self.out: list[tuple[int | None, Any]] = []
         self.tick()
+        if ready:
+            assert self.run_until(lambda: self.ap.estimator.using_gps and self.ap.home_ned is not None, 120)
+
+    def stream(self, rates_hz: dict[int, float] | None = None, link_id: int = 0) -> None:
+        """SET_MESSAGE_INTERVAL for each message (default STREAMS_HZ), as a companion asks."""
+        for msg_id, hz in (rates_hz or STREAMS_HZ).items():
+            reply = self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz, link_id=link_id)
+            assert reply == mavlink.MAV_RESULT_ACCEPTED, msg_id
 
     # -- time --
     def tick(self) -> list[tuple[int | None, Any]]:
@@ -80,11 +96,12 @@ class Harness:
         self.out.extend(replies)
         return [m for _, m in replies]
 
-    def command(self, command: int, *params: float, src: tuple[int, int] = (255, 190), target: int | None = None) -> int | None:
+    def command(self, command: int, *params: float, src: tuple[int, int] = (255, 190), target: int | None = None,
+                link_id: int = 0) -> int | None:
         """COMMAND_LONG; returns the ACK result (None if no ACK)."""
         p = list(params) + [0.0] * (7 - len(params))
         msg = mavlink.MAVLink_command_long_message(self.sysid if target is None else target, 1, command, 0, *p)
-        for reply in self.send(msg, src=src):
+        for reply in self.send(msg, src=src, link_id=link_id):
             if reply.get_type() == "COMMAND_ACK" and reply.command == command:
                 return reply.result
         return None
@@ -108,9 +125,9 @@ class Harness:
         assert self.run_until(lambda: abs(self.alt_m() - alt_m) < 0.2 and self.ap.landed_state() == mavlink.MAV_LANDED_STATE_IN_AIR, 30)
 
     # -- output inspection --
-    def messages(self, mtype: str) -> list[Any]:
-        """Every output message of a type so far."""
-        return [m for _, m in self.out if m.get_type() == mtype]
+    def messages(self, mtype: str, link_id: int | None = None) -> list[Any]:
+        """Every output message of a type so far (on link_id, broadcasts included; None: any link)."""
+        return [m for lid, m in self.out if m.get_type() == mtype and (link_id is None or lid in (None, link_id))]
 
     def clear(self) -> None:
         """Forget the output so far."""

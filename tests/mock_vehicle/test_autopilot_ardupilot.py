@@ -15,18 +15,19 @@ FAILED = mavlink.MAV_RESULT_FAILED
 SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
 ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
 TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
-GUIDED, LOITER, RTL, LAND, BRAKE, STABILIZE = 4, 5, 6, 9, 17, 0
+GUIDED, LOITER, RTL, LAND, BRAKE, STABILIZE, ALT_HOLD = 4, 5, 6, 9, 17, 0, 2
 
 
 def test_heartbeat_reports_type_autopilot_mode_and_armed_bit():
     h = Harness()
-    h.run(1.1)
+    h.clear()
+    h.run(2.0)
     hb = h.messages("HEARTBEAT")[-1]
     assert (hb.type, hb.autopilot, hb.custom_mode) == (mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, STABILIZE)
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert hb.system_status == mavlink.MAV_STATE_STANDBY
-    assert len(h.messages("HEARTBEAT")) == 2  # 1 Hz: t = 0 and t = 1
+    assert len(h.messages("HEARTBEAT")) == 2  # 1 Hz
     h.command(SET_MODE, 1, GUIDED)
     h.command(ARM, 1)
     h.clear()
@@ -43,12 +44,15 @@ def test_heartbeat_reports_type_autopilot_mode_and_armed_bit():
     assert hb.system_status == mavlink.MAV_STATE_ACTIVE
 
 
-def test_pre_arm_without_gps_fix_fails_with_prearm_statustext():
-    h = Harness(params={"MOCK_GPS_FIX_S": 5.0})
+def test_arming_in_guided_before_the_ekf_uses_gps_fails_with_the_reason():
+    h = Harness(ready=False)
+    h.run(0.25)  # sensors ready (22 s x 0.01), no EKF origin yet (19 s x 0.01 needs the fix at 0.09 s: it has one)
+    assert h.command(SET_MODE, 1, GUIDED) == ACCEPTED  # any mode may be selected while disarmed
     assert h.command(ARM, 1) == FAILED
-    assert any(t.startswith("PreArm:") for t in h.texts())
+    assert "Arm: Need Position Estimate" in h.texts()
+    assert h.command(ARM, 1, 2989) == FAILED  # forcing does not skip the mandatory position check
     assert not h.ap.armed
-    h.run(5.1)
+    assert h.run_until(lambda: h.ap.estimator.using_gps, 1.0)
     assert h.command(ARM, 1) == ACCEPTED
 
 
@@ -56,7 +60,7 @@ def test_arm_in_a_mode_that_cannot_arm_fails_but_force_arms():
     h = Harness()
     assert h.command(SET_MODE, 1, LAND) == ACCEPTED
     assert h.command(ARM, 1) == FAILED
-    assert "PreArm: Mode not armable" in h.texts()
+    assert "Arm: LAND mode not armable" in h.texts()
     assert h.command(ARM, 1, 2989) == ACCEPTED
     assert h.ap.armed
 
@@ -78,6 +82,7 @@ def test_takeoff_acceptance_rules():
 
 def test_landed_state_goes_takeoff_then_in_air():
     h = Harness()
+    h.stream()
     h.command(SET_MODE, 1, GUIDED)
     h.command(ARM, 1)
     h.tick()
@@ -265,6 +270,7 @@ def test_disarm_in_flight_is_refused_unless_forced():
 def test_battery_low_and_critical_failsafes():
     h = Harness(params={"BATT_CAPACITY": 200, "BATT_LOW_MAH": 120, "BATT_CRT_MAH": 60, "BATT_FS_LOW_ACT": 2,
                         "BATT_FS_CRT_ACT": 1, "MOCK_HOVER_A": 40, "BATT_LOW_VOLT": 0})
+    h.stream()
     h.guided_takeoff()
     assert h.run_until(lambda: "battery_low" in h.events(), 60)
     assert h.ap.mode_name == "RTL"
@@ -277,20 +283,20 @@ def test_battery_low_and_critical_failsafes():
 
 
 def test_geofence_circle_breach_triggers_rtl():
-    h = Harness(params={"FENCE_ENABLE": 1, "FENCE_RADIUS": 15})
+    h = Harness(params={"FENCE_ENABLE": 1, "FENCE_RADIUS": 30})
     h.guided_takeoff()
-    h.run(8.0, every=lambda: h.velocity(5.0, 0, 0))  # keeps streaming: only the fence can stop it
+    h.run(10.0, every=lambda: h.velocity(5.0, 0, 0))  # keeps streaming: only the fence can stop it
     assert "fence_breach" in h.events()
     assert h.ap.mode_name == "RTL"
     ev = [e for e in h.ap.events if e.event == "fence_breach"][0]
-    assert ev.data["kind"] == "circle" and ev.data["distance_m"] > 15
+    assert ev.data["kind"] == "circle" and ev.data["distance_m"] > 30
 
 
 def test_geofence_ceiling_breach():
-    h = Harness(params={"FENCE_ENABLE": 1, "FENCE_ALT_MAX": 8, "FENCE_ACTION": 2})
+    h = Harness(params={"FENCE_ENABLE": 1, "FENCE_ALT_MAX": 10, "FENCE_ACTION": 2})
     h.command(SET_MODE, 1, GUIDED)
     h.command(ARM, 1)
-    h.command(TAKEOFF, 0, 0, 0, 0, 0, 0, 10)
+    h.command(TAKEOFF, 0, 0, 0, 0, 0, 0, 12)
     assert h.run_until(lambda: "fence_breach" in h.events(), 20)
     assert h.ap.mode_name == "LAND"
 
@@ -337,17 +343,20 @@ def test_params_list_read_set():
     assert sysid.param_value == 1 and sysid.param_type == mavlink.MAV_PARAM_TYPE_INT16
 
 
-def test_default_streams_give_position_without_asking():
+def test_streams_give_every_message_once_asked():
     h = Harness()
+    h.stream()
+    h.clear()
     h.run(2.0)
     assert len(h.messages("GLOBAL_POSITION_INT")) >= 9
     assert len(h.messages("LOCAL_POSITION_NED")) >= 9
-    for mtype in ("SYS_STATUS", "GPS_RAW_INT", "ATTITUDE", "VFR_HUD", "BATTERY_STATUS", "EXTENDED_SYS_STATE", "HOME_POSITION"):
+    for mtype in ("SYS_STATUS", "GPS_RAW_INT", "ATTITUDE", "VFR_HUD", "BATTERY_STATUS", "EXTENDED_SYS_STATE",
+                  "HOME_POSITION", "EKF_STATUS_REPORT", "SYSTEM_TIME"):
         assert h.messages(mtype), mtype
 
 
-def test_only_heartbeat_without_default_streams():
-    h = Harness(params={"MOCK_STREAMS": 0})
+def test_only_heartbeat_until_asked():
+    h = Harness()
     h.run(3.0)
     assert {m.get_type() for _, m in h.out} <= {"HEARTBEAT", "STATUSTEXT"}
 
@@ -362,10 +371,11 @@ def test_set_message_interval_changes_the_rate_and_disables():
     h.clear()
     h.run(2.0)
     assert h.messages("GLOBAL_POSITION_INT") == []
-    assert h.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 0) == ACCEPTED  # back to default
+    assert h.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 200_000) == ACCEPTED
+    assert h.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 0) == ACCEPTED  # back to the default: none
     h.clear()
     h.run(2.0)
-    assert 9 <= len(h.messages("GLOBAL_POSITION_INT")) <= 11
+    assert h.messages("GLOBAL_POSITION_INT") == []
     assert h.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1000) == FAILED
 
 
@@ -381,7 +391,7 @@ def test_request_message_sends_it_once_after_the_ack():
 
 
 def test_request_data_stream_position_group():
-    h = Harness(params={"MOCK_STREAMS": 0})
+    h = Harness()
     h.send(mavlink.MAVLink_request_data_stream_message(1, 1, mavlink.MAV_DATA_STREAM_POSITION, 10, 1))
     h.run(1.0)
     assert 9 <= len(h.messages("GLOBAL_POSITION_INT")) <= 11
@@ -394,7 +404,8 @@ def test_request_data_stream_position_group():
 
 def test_global_position_is_wgs84_consistent_and_local_is_relative_to_own_home():
     h = Harness(spawn_ne_m=(100.0, -50.0))
-    h.run(0.5)
+    h.stream()
+    h.run(2.5)
     gpi = h.messages("GLOBAL_POSITION_INT")[-1]
     n, e, d = pymap3d.geodetic2ned(gpi.lat / 1e7, gpi.lon / 1e7, gpi.alt / 1000, ORIGIN.lat_deg, ORIGIN.lon_deg, ORIGIN.alt_m)
     assert (n, e) == (pytest.approx(100.0, abs=0.02), pytest.approx(-50.0, abs=0.02))
@@ -407,17 +418,22 @@ def test_global_position_is_wgs84_consistent_and_local_is_relative_to_own_home()
 
 def test_named_value_float_samples_the_field_at_the_true_position():
     h = Harness(spawn_ne_m=(3.0, 4.0), field=lambda n, e: n * 10 + e)
+    h.clear()
     h.run(1.0)
     values = h.messages("NAMED_VALUE_FLOAT")
     assert 4 <= len(values) <= 6
     assert values[-1].name == "LIGHT" and values[-1].value == pytest.approx(34.0)
 
 
-def test_statustext_for_mode_change_failure_without_position():
-    h = Harness(params={"MOCK_GPS_FIX_S": 10.0})
+def test_armed_without_position_the_position_modes_are_refused():
+    h = Harness(ready=False)
+    assert h.run_until(lambda: h.ap.estimator.sensors_ok, 1.0)
+    assert not h.ap.estimator.using_gps
+    assert h.command(ARM, 1) == ACCEPTED  # STABILIZE needs no position
     assert h.command(SET_MODE, 1, GUIDED) == FAILED
-    assert any("mode change failed" in t.lower() for t in h.texts())
-    assert h.command(SET_MODE, 1, STABILIZE) == ACCEPTED
+    assert "Mode change to GUIDED failed: requires position" in h.texts()
+    assert h.command(SET_MODE, 1, ALT_HOLD) == ACCEPTED
+    assert h.command(SET_MODE, 1, 42) == FAILED and "No such mode 42" in h.texts()
 
 
 def test_command_int_takeoff_needs_global_relative_alt_frame():
@@ -466,7 +482,10 @@ def test_global_int_setpoint_relative_altitude():
 def test_get_message_interval_and_timesync():
     h = Harness()
     replies = h.send(mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 0, 33, 0, 0, 0, 0, 0, 0))
-    assert replies[0].result == ACCEPTED and replies[1].interval_us == 200_000
+    assert replies[0].result == ACCEPTED and replies[1].interval_us == -1  # not streamed until asked
+    h.stream()
+    replies = h.send(mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 0, 33, 0, 0, 0, 0, 0, 0))
+    assert replies[1].interval_us == 200_000
     sync = h.send(mavlink.MAVLink_timesync_message(0, 123456))
     assert sync[0].ts1 == 123456
 
@@ -477,12 +496,18 @@ def test_unhandled_messages_are_counted():
     assert h.ap.counters["ignored_message"] == 1
 
 
-def test_nonsense_parameter_values_do_not_break_the_vehicle():
-    h = Harness(params={"WPNAV_SPEED": 0, "WPNAV_ACCEL": -5})
-    h.send(mavlink.MAVLink_param_set_message(1, 1, b"PILOT_SPEED_UP", -100, mavlink.MAV_PARAM_TYPE_INT16))
-    h.send(mavlink.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED_UP", 0, mavlink.MAV_PARAM_TYPE_REAL32))
+def test_out_of_range_parameters_are_refused_with_the_old_value():
+    with pytest.raises(ValueError, match="WPNAV_SPEED"):
+        Harness(params={"WPNAV_SPEED": 0})
+    h = Harness()
+    for name, value in ((b"PILOT_SPEED_UP", -100), (b"WPNAV_SPEED_UP", 0), (b"MOCK_BATT_CELLS", 16), (b"MOCK_WIND_N", 3e38),
+                        (b"WPNAV_SPEED", 100000), (b"GUID_TIMEOUT", NAN)):
+        reply = h.send(mavlink.MAVLink_param_set_message(1, 1, name, value, mavlink.MAV_PARAM_TYPE_REAL32))
+        assert reply[0].param_id == name.decode() and reply[0].param_value == h.ap.params[name.decode()]
+    assert h.ap.counters["refused_param"] == 6
+    assert (h.ap.params["PILOT_SPEED_UP"], h.ap.params["MOCK_BATT_CELLS"], h.ap.params["WPNAV_SPEED"]) == (250, 3, 500)
     h.command(SET_MODE, 1, GUIDED)
     h.command(ARM, 1)
     assert h.command(TAKEOFF, 0, 0, 0, 0, 0, 0, 2) == ACCEPTED
-    h.run(30.0)
+    h.run(10.0)
     assert h.alt_m() == pytest.approx(2.0, abs=0.2)

@@ -7,7 +7,7 @@ import struct
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mock_vehicle.autopilot import PX4_HOLD, PX4_LAND, PX4_OFFBOARD, PX4_RTL, PX4_TAKEOFF
+from mock_vehicle.px4 import PX4_HOLD, PX4_LAND, PX4_OFFBOARD, PX4_RTL, PX4_TAKEOFF
 from tests.mock_vehicle.harness import NAN, Harness
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
@@ -181,7 +181,9 @@ def test_int_params_are_encoded_bytewise():
 
 
 def test_request_data_stream_is_ignored_by_px4():
-    h = Harness(flavour="px4", params={"MOCK_STREAMS": 0})
-    h.send(mavlink.MAVLink_request_data_stream_message(1, 1, mavlink.MAV_DATA_STREAM_POSITION, 10, 1))
+    h = px4()
+    h.send(mavlink.MAVLink_request_data_stream_message(1, 1, mavlink.MAV_DATA_STREAM_ALL, 0, 0))
+    h.clear()
     h.run(1.0)
-    assert h.messages("GLOBAL_POSITION_INT") == []
+    assert 4 <= len(h.messages("GLOBAL_POSITION_INT")) <= 6  # the default 5 Hz stream goes on
+    assert h.ap.counters["ignored_message"] == 1
