@@ -54,7 +54,7 @@ def _set_mode(ap: Autopilot, p: list[float], link_id: int, src: Src, frame: int 
 
 
 def _arm(ap: Autopilot, p: list[float], link_id: int, src: Src, frame: int | None) -> int:
-    if not finite(p[0], p[1]):
+    if not finite(p[0]):
         return DENIED
     if p[0] == 1.0:
         return ap.arm(force=p[1] == ap.flavour.arm_force_magic, src=src)

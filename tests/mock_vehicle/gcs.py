@@ -84,6 +84,17 @@ class Gcs:
                 return [a for a in self.acks if a.command == command][-1].result
         return None
 
+    def request_streams(self, rates_hz: dict[int, float] | None = None) -> None:
+        """SET_MESSAGE_INTERVAL for the usual companion set (ArduPilot streams nothing unasked)."""
+        rates = rates_hz or {1: 2.0, 24: 2.0, 32: 10.0, 33: 10.0, 193: 2.0, 245: 1.0}
+        for msg_id, hz in rates.items():
+            assert self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz) == mavlink.MAV_RESULT_ACCEPTED
+
+    def ekf_uses_gps(self) -> bool:
+        """EKF_STATUS_REPORT says horizontal absolute position (0x10) and GPS_RAW_INT a 3-D fix."""
+        ekf, gps = self.latest.get("EKF_STATUS_REPORT"), self.latest.get("GPS_RAW_INT")
+        return bool(ekf and ekf.flags & 0x10 and gps and gps.fix_type >= 3)
+
     def velocity(self, vn: float, ve: float, vd: float) -> None:
         self.send(mavlink.MAVLink_set_position_target_local_ned_message(
             0, self.sysid, 1, mavlink.MAV_FRAME_LOCAL_NED, 3527, 0, 0, 0, vn, ve, vd, 0, 0, 0, 0, 0))

@@ -11,8 +11,8 @@ import threading
 import time
 from typing import Iterator
 
-FAST = [  # honest speed-ups: parameters a user may set on the real autopilot
-    "--param", "MOCK_GPS_FIX_S=0",
+FAST = [  # the boot timeline 20 times shorter (the EKF uses the GPS at 2 s instead of 40 s)
+    "--param", "MOCK_BOOT_SCALE=0.05",
 ]
 
 

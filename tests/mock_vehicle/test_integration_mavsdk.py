@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,7 @@ import pytest
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
+from mavsdk.plugins.action import ActionError  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 from mavsdk.plugins.offboard import VelocityNedYaw  # noqa: E402
@@ -42,13 +44,33 @@ async def fly(port: int) -> dict[str, float]:
         assert system is not None
         action, offboard, telemetry = ActionAsync(system), OffboardAsync(system), TelemetryAsync(system)
 
-        async def have_position() -> bool:
-            return (await telemetry.position()).latitude_deg != 0.0
+        # MAVSDK asks for nothing on its own; ArduPilot streams nothing unasked (PX4 streams by default)
+        await telemetry.set_rate_position(10.0)
+        await telemetry.set_rate_position_velocity_ned(10.0)
 
-        assert await wait_for(have_position, 5)  # streamed without asking
+        async def have_position() -> bool:
+            lat = (await telemetry.position()).latitude_deg
+            return math.isfinite(lat) and lat != 0.0
+
+        assert await wait_for(have_position, 10)
         await action.set_takeoff_altitude(10.0)
-        await action.arm()
-        await action.takeoff()
+        refused = 0
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + 20
+        async def climbing() -> bool:
+            return (await telemetry.position()).relative_altitude_m > 0.5
+
+        while True:  # the autopilot refuses until its EKF uses the GPS, as a real one does
+            try:
+                await action.arm()
+                await action.takeoff()
+                if await wait_for(climbing, 3):
+                    break
+            except ActionError:
+                pass
+            refused += 1
+            assert loop.time() < deadline
+            await asyncio.sleep(0.5)
 
         async def at_altitude() -> bool:
             return (await telemetry.position()).relative_altitude_m > 9.7
@@ -70,7 +92,7 @@ async def fly(port: int) -> dict[str, float]:
             return not await telemetry.armed()
 
         assert await wait_for(disarmed, 20)
-        return {"moved_n": moved_n, "moved_e": moved_e, "speed_n": speed_n}
+        return {"moved_n": moved_n, "moved_e": moved_e, "speed_n": speed_n, "refused": refused}
 
 
 @pytest.mark.parametrize("flavour, port", [("ardupilot", 15700), ("px4", 15710)])

@@ -21,13 +21,20 @@ CLIMB = ["--param", "PILOT_SPEED_UP=500", "--param", "WPNAV_SPEED_UP=500", "--pa
 GUID_TIMEOUT_S = 1.5
 
 
-def fly_ardupilot(g: Gcs) -> dict[str, float]:
-    """GUIDED, arm, take off to 10 m, 3 s north at 3 m/s, stop, land; returns measurements."""
+def fly_ardupilot(g: Gcs, ready_timeout_s: float = 10.0) -> dict[str, float]:
+    """Wait for the EKF, GUIDED, arm, take off to 10 m, 3 s north at 3 m/s, stop, land; returns measurements."""
     g.heartbeat()
-    assert g.wait(lambda: "HEARTBEAT" in g.latest and "GLOBAL_POSITION_INT" in g.latest, 5, every=g.heartbeat)
+    assert g.wait(lambda: "HEARTBEAT" in g.latest, 5, every=g.heartbeat)
     hb = g.latest["HEARTBEAT"]
     assert (hb.type, hb.autopilot) == (mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    g.wait(lambda: False, 1.0)
+    assert set(g.latest) <= {"HEARTBEAT", "STATUSTEXT", "NAMED_VALUE_FLOAT"}  # only the sensor script talks unasked
+    g.request_streams()
     assert g.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4) == ACCEPTED
+    first_try = g.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    refused_before_ready = first_try == mavlink.MAV_RESULT_FAILED and not g.ekf_uses_gps()
+    assert g.wait(g.ekf_uses_gps, ready_timeout_s, every=g.heartbeat, period_s=0.5)
+    t_ready = time.monotonic()
     assert g.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
     assert g.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10) == ACCEPTED
     assert g.wait(lambda: g.rel_alt_m() > 9.8, 10, every=g.heartbeat, period_s=0.5)
@@ -49,19 +56,25 @@ def fly_ardupilot(g: Gcs) -> dict[str, float]:
     assert g.command(mavlink.MAV_CMD_NAV_LAND) == ACCEPTED
     assert g.wait(lambda: not g.armed(), 15, every=g.heartbeat, period_s=0.5)
     return {"moved_n": moved_n, "moved_e": moved_e, "stopped_after": stopped_after, "fast_for": fast_until - t_stop,
-            "alt": g.rel_alt_m()}
+            "alt": g.rel_alt_m(), "refused_before_ready": refused_before_ready, "t_ready": t_ready}
 
 
-def test_pymavlink_flight_over_udp(tmp_path: Path):
+def test_pymavlink_flight_over_udp_from_a_realistic_cold_boot(tmp_path: Path):
+    """The real ArduCopter timeline (MOCK_BOOT_SCALE 1): arming is refused until the EKF uses GPS at ~40 s."""
     events = tmp_path / "events.jsonl"
-    with mock_vehicle("--mavlink", "udpin:127.0.0.1:15500", *FAST, *CLIMB, "--param", f"GUID_TIMEOUT={GUID_TIMEOUT_S}",
+    t_start = time.monotonic()
+    with mock_vehicle("--mavlink", "udpin:127.0.0.1:15500", *CLIMB, "--param", f"GUID_TIMEOUT={GUID_TIMEOUT_S}",
                       "--events", str(events), "--record", str(tmp_path / "truth.csv"), "--quiet") as proc:
         g = Gcs(15500)
         try:
-            result = fly_ardupilot(g)
+            result = fly_ardupilot(g, ready_timeout_s=80.0)
+            texts = list(g.texts)
         finally:
             g.close()
         assert proc.stop() == 0
+    assert result["refused_before_ready"]
+    assert "Arm: Need Position Estimate" in texts and "EKF3 IMU0 is using GPS" in texts
+    assert result["t_ready"] - t_start > 35.0  # judged on the wall clock: never earlier than the real one
     assert 6.5 < result["moved_n"] < 10.5 and abs(result["moved_e"]) < 0.2
     assert abs(result["alt"]) < 0.1
     events = [json.loads(line) for line in events.read_text().splitlines()]
@@ -100,8 +113,11 @@ def test_ten_vehicles_in_one_process_fly_at_once(tmp_path: Path):
                 for g in gs:
                     g.heartbeat()
 
-            deadline = time.monotonic() + 5
-            while not all_(lambda g: "GLOBAL_POSITION_INT" in g.latest) and time.monotonic() < deadline:
+            beat()
+            for g in gs:
+                g.request_streams()
+            deadline = time.monotonic() + 15
+            while not all_(lambda g: g.ekf_uses_gps() and "GLOBAL_POSITION_INT" in g.latest) and time.monotonic() < deadline:
                 beat()
                 time.sleep(0.1)
             for g in gs:
