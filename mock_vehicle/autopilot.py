@@ -19,22 +19,19 @@ from typing import Any, Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mock_vehicle import commands, telemetry
-from mock_vehicle.ardupilot import AP_MODE_NAMES, AP_MODES, ArduPilotFlavour  # noqa: F401 (re-exported)
+from mock_vehicle import inbox, telemetry
+from mock_vehicle.ardupilot import ArduPilotFlavour
 from mock_vehicle.battery import Battery
 from mock_vehicle.control import FlightControl
 from mock_vehicle.estimator import Estimator
 from mock_vehicle.faults import VehicleFaults
-from mock_vehicle.flavour import ACCEPTED, SEVERITY_WARNING, Flavour
+from mock_vehicle.flavour import ACCEPTED, Flavour
 from mock_vehicle.geo import NedToGeodetic
 from mock_vehicle.monitors import EkfMonitor, FenceMonitor, LinkMonitor
 from mock_vehicle.params import ParamError, ParamStore
 from mock_vehicle.physics import Body
-from mock_vehicle.px4 import (  # noqa: F401 (re-exported)
-    PX4_HOLD, PX4_LAND, PX4_MISSION, PX4_OFFBOARD, PX4_RTL, PX4_TAKEOFF, Px4Flavour, px4_custom_mode,
-)
+from mock_vehicle.px4 import Px4Flavour
 from mock_vehicle.services import GcsServices
-from mock_vehicle.setpoints import Rejected, decode_global, decode_local
 from mock_vehicle.streams import StreamScheduler
 from shiner_uav.core.geodesy import GeoPoint
 
@@ -243,65 +240,9 @@ class Autopilot:
             return
         self.now_s = now_s
         if self._reboot_until_s is not None or not self.estimator.answering:
-            self.counters["booting"] += 1
+            self.counters["booting"] += 1  # nothing listens while the autopilot boots
             return
-        self.counters["messages_in"] += 1
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
-        if src[0] == self.sysid and src[1] == 1:
-            return  # our own echo
-        target = getattr(msg, "target_system", None)
-        tcomp = getattr(msg, "target_component", None)
-        if (target is not None and target not in (0, self.sysid)) or (tcomp is not None and tcomp not in (0, 1)):
-            self.counters["wrong_target"] += 1
-            return
-        mtype = msg.get_type()
-        if mtype == "HEARTBEAT":
-            self.link_monitor.heard(src, now_s)
-        elif mtype in ("COMMAND_LONG", "COMMAND_INT"):
-            commands.handle(self, msg, link_id, src)
-        elif mtype == "SET_MODE":
-            result = self.set_mode(msg.custom_mode, src) if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED \
-                else commands.UNSUPPORTED
-            commands.ack(self, mavlink.MAVLINK_MSG_ID_SET_MODE, result, link_id, src)
-        elif mtype == "SET_POSITION_TARGET_LOCAL_NED":
-            self._setpoint(decode_local(msg, self.flavour.setpoint_frames(), self.body.position_ned_m,
-                                        self.ekf_origin_ned, self.control.yaw_rad), src)
-        elif mtype == "SET_POSITION_TARGET_GLOBAL_INT":
-            home_down = (self.home_ned or self.body.position_ned_m)[2]
-            self._setpoint(decode_global(msg, self.origin, home_down), src)
-        elif mtype == "SETUP_SIGNING":
-            self._setup_signing(msg)
-        elif mtype == "TIMESYNC":
-            if msg.tc1 == 0:
-                self.send(mavlink.MAVLink_timesync_message(int(self.t_boot_s * 1e9), msg.ts1), link_id)
-        elif mtype == "REQUEST_DATA_STREAM" and self.flavour.streams_data_groups:
-            telemetry.request_data_stream(self, msg, link_id)
-        elif not self.services.handle(msg, link_id, src):
-            self.counters["ignored_message"] += 1
-
-    def _setpoint(self, target: Any, src: tuple[int, int]) -> None:
-        if self.flavour.setpoints_ignored(self):
-            self.counters["ignored_setpoint"] += 1
-            return
-        if isinstance(target, Rejected):
-            self.counters["bad_setpoint"] += 1
-            self.flavour.reject_target(self, target.reason)
-            return
-        if target.pos is None and target.vel is None:
-            self.counters["ignored_setpoint"] += 1  # acceleration-only targets are not emulated
-            self.flavour.reject_target(self, "acceleration")
-            return
-        if target.yaw_rad is not None:
-            self.control.yaw_rad = (target.yaw_rad + math.pi) % (2 * math.pi) - math.pi
-        self.flavour.accept_target(self, target, src)
-
-    def _setup_signing(self, msg: Any) -> None:
-        """GCS_Signing.cpp handle_setup_signing: store the key and timestamp, enable on every link."""
-        key = bytes(msg.secret_key)
-        self.signing_key = None if (not any(key) and msg.initial_timestamp == 0) else key
-        self.signing_timestamp = int(msg.initial_timestamp)
-        self.signing_changed = True
-        self.event("signing", enabled=self.signing_key is not None)
+        inbox.handle(self, msg, link_id)
 
     # -- mode, arming, take-off (also called by failsafes) --
     def set_mode(self, custom_mode: int, src: tuple[int, int] | None = None, reason: str = "command") -> int:
@@ -474,12 +415,6 @@ class Autopilot:
         n, e, d = self.body.position_ned_m
         home = self.home_ned
         self.flavour.fence(self, math.hypot(n - home[0], e - home[1]), home[2] - d)
-
-    def report_rejected_signature(self) -> None:
-        """Tell the operator once that unsigned or badly signed packets are being dropped."""
-        if not self._faults_active.get("_signing_reported"):
-            self._faults_active["_signing_reported"] = True
-            self.statustext(SEVERITY_WARNING, "Rejecting unsigned or badly signed MAVLink")
 
     def sensor_value(self) -> float | None:
         """The sensor reading at the true position now (None without a field)."""
