@@ -134,6 +134,8 @@ class Autopilot:
         self._last_tick_s: float | None = None
         self._next_heartbeat_s = now_s
         self._next_periodic_s = now_s
+        self._next_slow_s = now_s
+        self._slow_dt = 0.0
         self._geo_cache_t: float | None = None
         self._geo_cache = (0.0, 0.0, 0.0)
         self.apply_limits()
@@ -312,47 +314,57 @@ class Autopilot:
     def tick(self, now_s: float) -> list[tuple[int | None, Any]]:
         """Advance to now_s (s). Returns and clears the outbox."""
         self.now_s = now_s
-        if self.dead or self._reboot_pending(now_s):
+        if self.dead or (self.faults is not None or self._reboot_until_s is not None) and self._reboot_pending(now_s):
             self.body.fleet.advance_to(now_s)
             self.outbox.clear()
             return []
         self.body.fleet.advance_to(now_s)
         dt = 0.0 if self._last_tick_s is None else max(0.0, now_s - self._last_tick_s)
         self._last_tick_s = now_s
-        faults, t_f = self.faults, self.t_faults_s()
-        glitch = faults is not None and faults.gps_offset_ne_m(t_f) != (0.0, 0.0)
+        faults = self.faults
         est = self.estimator
-        est.update(self.t_boot_s, self.gps_lost(), glitch)
+        if faults is None:
+            est.update(now_s - self.boot_s, False, False)
+        else:
+            t_f = now_s - self.start_s
+            est.update(now_s - self.boot_s, faults.gps_lost(t_f), faults.gps_offset_ne_m(t_f) != (0.0, 0.0))
+            self._fault_events(t_f)
         if not est.answering:
             self.outbox.clear()
             return []
-        for text in est.take_texts():
-            self.statustext(6, text)
-        for ev in est.take_events():
-            self._estimator_event(ev)
-        if est.using_gps:
-            n, e, _ = self.reported_ned()
-            self.est_ne = (n, e)
-        if faults is not None:
-            self._fault_events(t_f)
+        if est.texts:
+            for text in est.take_texts():
+                self.statustext(6, text)
+        if est.events:
+            for ev in est.take_events():
+                self._estimator_event(ev)
         self.control.update_landing()
         self.control.update(dt)
-        self.flavour.battery_drain(self, dt)
-        if self.armed:
-            self.flavour.battery(self)
-            self._fence()
-            self.flavour.link_loss(self)
-            self.flavour.auto_disarm(self)
-        transition = self.ekf_monitor.check(now_s, self.armed, est.origin_set, est.position_known,
-                                            self.flavour.ekf_check_enabled(self))
-        if transition is not None:
-            self.flavour.ekf_failsafe(self, transition)
-        if now_s >= self._next_periodic_s:
-            self._next_periodic_s = now_s + 1.0
-            self.flavour.periodic(self)
+        self._slow_dt += dt
+        if now_s >= self._next_slow_s:  # battery, monitors and failsafes at 10 Hz, as the autopilots' slow loops
+            self._next_slow_s = now_s + 0.1
+            self._slow(self._slow_dt)
+            self._slow_dt = 0.0
         telemetry.emit(self)
         out, self.outbox = self.outbox, []
         return out
+
+    def _slow(self, dt: float) -> None:
+        flavour = self.flavour
+        flavour.battery_drain(self, dt)
+        if self.armed:
+            flavour.battery(self)
+            self._fence()
+            flavour.link_loss(self)
+            flavour.auto_disarm(self)
+        est = self.estimator
+        transition = self.ekf_monitor.check(self.now_s, self.armed, est.origin_set, est.position_known,
+                                            flavour.ekf_check_enabled(self))
+        if transition is not None:
+            flavour.ekf_failsafe(self, transition)
+        if self.now_s >= self._next_periodic_s:
+            self._next_periodic_s = self.now_s + 1.0
+            flavour.periodic(self)
 
     def _reboot_pending(self, now_s: float) -> bool:
         """Reboot fault: silent, motors off, then the boot timeline from zero. True while silent."""
@@ -388,12 +400,13 @@ class Autopilot:
         self.event("reboot", silent_s=REBOOT_SILENT_S, reason=reason)
 
     def _estimator_event(self, ev: str) -> None:
-        if ev == "origin_set":
-            n, e, d = self.reported_ned()
-            self.ekf_origin_ned = (n, e, d)
+        if ev in ("origin_set", "gps_lost"):  # the filter's position freezes here until it fuses the GPS again
+            n, e, d = self.gps_ned()
             self.est_ne = (n, e)
-            if self.home_ned is None:
-                self.home_ned = (n, e, d)
+            if ev == "origin_set":
+                self.ekf_origin_ned = (n, e, d)
+                if self.home_ned is None:
+                    self.home_ned = (n, e, d)
         self.event(f"ekf_{ev}")
 
     def _fault_events(self, t: float) -> None:

@@ -2,9 +2,11 @@
 
     python -m mock_vehicle.bench [--sizes 1,10,100,250] [--window-s 8] [--port 15800]
 
-For every N it starts `mock-vehicle --count N`, puts every vehicle in GUIDED, arms it and
-takes it off, then streams velocity setpoints to each at 10 Hz (plus a GCS heartbeat at
-1 Hz) while counting what comes back per message id. It prints the CPU the mock process
+For every N it starts `mock-vehicle --count N` (MOCK_BOOT_SCALE 0.01), asks every vehicle
+for the streams below with SET_MESSAGE_INTERVAL (ArduPilot streams nothing unasked), puts
+it in GUIDED once its EKF is ready, arms it and takes it off, then streams velocity
+setpoints to each at 10 Hz (plus a GCS heartbeat at 1 Hz) while counting what comes back
+per message id. It prints the CPU the mock process
 used (share of one core, and per vehicle) and the achieved stream rates against the
 default rates. The client only reads message ids from the frame headers, so it stays
 light enough to leave the CPU to the process under test.
@@ -23,7 +25,8 @@ from collections import defaultdict
 import psutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mock_vehicle.autopilot import DEFAULT_RATES_HZ
+# the streams asked for, Hz (the set the mock streamed by default before it streamed nothing unasked)
+STREAM_RATES_HZ = {1: 1.0, 2: 1.0, 24: 2.0, 30: 4.0, 32: 5.0, 33: 5.0, 74: 2.0, 147: 1.0, 245: 1.0, 242: 0.5}
 
 NAMES = {
     0: "HEARTBEAT", 1: "SYS_STATUS", 2: "SYSTEM_TIME", 24: "GPS_RAW_INT", 30: "ATTITUDE", 32: "LOCAL_POSITION_NED",
@@ -50,7 +53,7 @@ def frame_ids(data: bytes) -> list[int]:
 def run_size(n: int, port: int, window_s: float, sensor_hz: float) -> dict[str, float]:
     """Benchmark one process with n vehicles; returns the figures."""
     args = [sys.executable, "-m", "mock_vehicle.cli", "--count", str(n), "--mavlink", f"udpin:127.0.0.1:{port}",
-            "--param", "MOCK_GPS_FIX_S=0", "--param", "PILOT_SPEED_UP=500", "--param", "WPNAV_SPEED_UP=500",
+            "--param", "MOCK_BOOT_SCALE=0.01", "--param", "PILOT_SPEED_UP=500", "--param", "WPNAV_SPEED_UP=500",
             "--field", "cone", "--sensor-rate-hz", str(sensor_hz)]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -98,6 +101,12 @@ def run_size(n: int, port: int, window_s: float, sensor_hz: float) -> dict[str, 
         for k in range(n):
             send(k, hb)
         pump(time.monotonic() + 0.3)
+        for msg_id, hz in STREAM_RATES_HZ.items():
+            for k in range(n):
+                send(k, mavlink.MAVLink_command_long_message(1 + k, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                             msg_id, 1e6 / hz, 0, 0, 0, 0, 0))
+            pump(time.monotonic() + 0.02)
+        pump(time.monotonic() + 1.0)  # the EKF uses the GPS at 0.4 s
         for cmd in ((mavlink.MAV_CMD_DO_SET_MODE, 1, 4), (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1),
                     (mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10)):
             p = list(cmd[1:]) + [0.0] * (8 - len(cmd))
@@ -139,7 +148,7 @@ def run_size(n: int, port: int, window_s: float, sensor_hz: float) -> dict[str, 
         m = me.cpu_times()
         client_cpu = m.user + m.system - me0
         rates = {}
-        expected = dict(DEFAULT_RATES_HZ)
+        expected = dict(STREAM_RATES_HZ)
         expected[0] = 1.0
         expected[251] = sensor_hz
         for msg_id, hz in sorted(expected.items()):

@@ -91,6 +91,7 @@ class Estimator:
     def set_scale(self, scale: float) -> None:
         """Multiply every boot time by scale (MOCK_BOOT_SCALE); takes effect for the phases still ahead."""
         tl = self.timeline
+        self._settled = False
         self.scale = scale
         self.heartbeat_s = tl.heartbeat_s * scale
         self.position_msg_s = tl.position_msg_s * scale
@@ -114,6 +115,7 @@ class Estimator:
         self.glitching = False
         self._fix_since_s: float | None = None
         self._lost_since_s: float | None = None
+        self._settled = False
         self.texts: list[str] = []
         self.events: list[str] = []
 
@@ -121,6 +123,8 @@ class Estimator:
     def update(self, t_s: float, gps_lost: bool, glitching: bool = False) -> None:
         """Advance to t_s seconds after boot; gps_lost: no fix now (fault). Texts and events queue up."""
         self.t_s = t_s
+        if self._settled and not gps_lost and not glitching:
+            return  # booted and fusing the GPS: nothing changes (the common case, kept cheap)
         tl = self.timeline
         if not self.started and t_s >= self.ekf_start_s:
             self.started = True
@@ -157,6 +161,7 @@ class Estimator:
                 self._lost_since_s = None
                 self.texts.extend(tl.text_using_gps)
                 self.events.append("using_gps")
+        self._settled = self.using_gps and not self.glitching and t_s >= max(self.attitude_s, self.ekf_start_s)
 
     def take_texts(self) -> list[str]:
         """STATUSTEXTs produced since the last call."""
