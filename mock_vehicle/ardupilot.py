@@ -93,7 +93,8 @@ class ArduPilotFlavour(Flavour):
         fence_gps = bool(ap.p("FENCE_ENABLE")) and int(ap.p("FENCE_TYPE")) & 2
         return ap.mode in AP_NEEDS_POSITION or bool(fence_gps)
 
-    def arm_failures(self, ap: Autopilot, forced: bool) -> list[str]:
+    def arm_failures(self, ap: Autopilot, forced: bool, arming: bool = True) -> list[str]:
+        """Failing checks; arming=False: the pre-arm checks only (the mode check runs at arming, arm_checks)."""
         est = ap.estimator
         checks = not forced and ap.p("ARMING_CHECK") != 0
         needs_gps = self._needs_gps(ap)
@@ -113,7 +114,7 @@ class ArduPilotFlavour(Flavour):
             reasons.append("Need Position Estimate")
         if checks and ap.battery_levels.level != "ok":
             reasons.append("Battery failsafe")
-        if not forced and ap.mode not in AP_ARMABLE:
+        if arming and not forced and ap.mode not in AP_ARMABLE:
             reasons.append(f"{AP_MODE_NAMES.get(ap.mode, ap.mode)} mode not armable")
         return reasons
 
@@ -127,7 +128,7 @@ class ArduPilotFlavour(Flavour):
         if ap.armed:
             self._prearm_ok = True
             return
-        reasons = self.arm_failures(ap, forced=False)
+        reasons = self.arm_failures(ap, forced=False, arming=False)
         ok = not reasons
         if not ok and (self._prearm_ok or ap.now_s - self._prearm_shown_s >= PREARM_DISPLAY_PERIOD_S):
             for reason in reasons:
@@ -335,7 +336,7 @@ class ArduPilotFlavour(Flavour):
             health &= ~mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
         if ap.p("ARMING_CHECK") != 0:
             enabled |= mavlink.MAV_SYS_STATUS_PREARM_CHECK
-            if self.prearm_healthy(ap):
+            if ap.armed or not self.arm_failures(ap, forced=False, arming=False):
                 health |= mavlink.MAV_SYS_STATUS_PREARM_CHECK
         fence_types = int(ap.p("FENCE_TYPE")) & 0b1011  # max alt, circle, min alt (polygon needs a fence upload)
         if fence_types:

@@ -165,12 +165,15 @@ class Px4Flavour(Flavour):
             ap.statustext(SEVERITY_CRITICAL, "Takeoff denied! Please disarm and retry")
             return TEMP_REJECTED
         home = ap.home_ned or ap.body.position_ned_m
+        min_down = home[2] - ap.p("MIS_TAKEOFF_ALT")
+        target_down = min_down
         if finite(alt_amsl) and abs(alt_amsl) < 1e5:
             target_down = ap.origin.alt_m - alt_amsl
-        else:
-            target_down = home[2] - ap.p("MIS_TAKEOFF_ALT")
+            if target_down > min_down:  # navigator takeoff.cpp: below home + MIS_TAKEOFF_ALT
+                target_down = min_down
+                ap.statustext(SEVERITY_CRITICAL, f"Using minimum takeoff altitude: {home[2] - min_down:.2f} m")
         ap.controller = src
-        self._takeoff_down = min(target_down, home[2] - 1.0)
+        self._takeoff_down = target_down
         ap.enter_mode(PX4_TAKEOFF, "command")
         return ACCEPTED
 
@@ -338,6 +341,8 @@ class Px4Flavour(Flavour):
             health &= ~mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
         if self.prearm_healthy(ap):
             health |= mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        if not ap.fence_monitor.breached:
+            health |= mavlink.MAV_SYS_STATUS_GEOFENCE  # not present; its health bit only drops in a breach
         return present, enabled, health
 
     def default_streams(self) -> dict[int, float]:

@@ -120,14 +120,14 @@ class GcsServices:
         return items
 
     def _ack(self, src: Src, link_id: int, result: int, mission_type: int) -> None:
-        self.ap.send(mavlink.MAVLink_mission_ack_message(src[0], src[1], result, mission_type, 0), link_id)
+        self.ap.send(mavlink.MAVLink_mission_ack_message(src[0], src[1], result, mission_type), link_id)
 
     def _request_mission_list(self, msg: Any, link_id: int, src: Src) -> None:
         items = self._list(msg.mission_type)
         if items is None:
             self._ack(src, link_id, mavlink.MAV_MISSION_UNSUPPORTED, msg.mission_type)
             return
-        self.ap.send(mavlink.MAVLink_mission_count_message(src[0], src[1], len(items), msg.mission_type, 0), link_id)
+        self.ap.send(mavlink.MAVLink_mission_count_message(src[0], src[1], len(items), msg.mission_type), link_id)
 
     def _request_item(self, msg: Any, link_id: int, src: Src) -> None:
         items = self._list(msg.mission_type)
