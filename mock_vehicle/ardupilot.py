@@ -369,4 +369,4 @@ class ArduPilotFlavour(Flavour):
         return mavlink.MAVLink_ekf_status_report_message(est.flags(), vel, pos_h, pos_v, 0.02 if est.attitude_ok else 0.0, 0.0, 0.0)
 
     def global_position_available(self, ap: Autopilot) -> bool:
-        return ap.t_boot_s >= ap.estimator.position_msg_s
+        return ap.estimator.position_msg_ok

@@ -105,6 +105,10 @@ class Estimator:
     def restart(self) -> None:
         """Power-on state (a reboot): no fix, no origin, no home, nothing known."""
         self.t_s = 0.0
+        self.answering = False
+        self.position_msg_ok = False  # GLOBAL_POSITION_INT may be sent (ArduPilot: from 1.5 s)
+        self.sensors_ok = False
+        self._fix_due = False  # the boot has reached the first fix (latched: a later scale change cannot undo it)
         self.started = False
         self.attitude_ok = False
         self.gps_present = False  # a fix has been seen since boot (fix type 1 rather than 0 when lost)
@@ -126,13 +130,17 @@ class Estimator:
         if self._settled and not gps_lost and not glitching:
             return  # booted and fusing the GPS: nothing changes (the common case, kept cheap)
         tl = self.timeline
+        self.answering = self.answering or t_s >= self.heartbeat_s
+        self.position_msg_ok = self.position_msg_ok or t_s >= self.position_msg_s
+        self.sensors_ok = self.sensors_ok or t_s >= self.sensors_ok_s
+        self._fix_due = self._fix_due or t_s >= self.gps_fix_s
         if not self.started and t_s >= self.ekf_start_s:
             self.started = True
             self.texts.extend(tl.text_ekf_start)
         if not self.attitude_ok and t_s >= self.attitude_s:
             self.attitude_ok = True
             self.texts.extend(tl.text_attitude)
-        fix_now = t_s >= self.gps_fix_s and not gps_lost
+        fix_now = self._fix_due and not gps_lost
         if fix_now and not self.fix:
             self._fix_since_s = t_s
             self.gps_present = True
@@ -173,21 +181,11 @@ class Estimator:
         out, self.events = self.events, []
         return out
 
-    # -- what it knows --
-    @property
-    def answering(self) -> bool:
-        """The autopilot has booted far enough to talk MAVLink."""
-        return self.t_s >= self.heartbeat_s
-
+    # -- what it knows (answering: booted far enough to talk MAVLink; sensors_ok: IMU checks pass) --
     @property
     def position_known(self) -> bool:
         """Horizontal position estimate usable for navigation (absolute or dead-reckoned)."""
         return self.using_gps or self.aiding
-
-    @property
-    def sensors_ok(self) -> bool:
-        """IMU/compass checks pass (pre-arm in modes that need no position)."""
-        return self.t_s >= self.sensors_ok_s
 
     def flags(self) -> int:
         """EKF/estimator status flags now (0 before the filter starts)."""

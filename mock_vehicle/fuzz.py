@@ -29,6 +29,7 @@ from typing import Any, Callable
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mock_vehicle import params as P
+from mock_vehicle import wire
 
 EXTREME_FLOATS = (0.0, -0.0, 1.0, -1.0, math.nan, math.inf, -math.inf, 3.4028234e38, -3.4028234e38, 1e-45, 1e30,
                   -1e30, 2.0 ** 31, 2.0 ** 32, 1e9, -1e9)
@@ -71,7 +72,7 @@ def extreme_message(rng: random.Random, sysid: int, signing: bool = True) -> Any
     """
     cls = message_class(rng.choice(MESSAGES if signing else [m for m in MESSAGES if m != "SETUP_SIGNING"]))
     values = {}
-    for name, ftype, length in zip(cls.fieldnames, cls.fieldtypes, cls.array_lengths):
+    for name, ftype, length in wire.fields(cls):
         values[name] = extreme_value(rng, ftype, length)
     if "target_system" in values and rng.random() < 0.8:
         values["target_system"] = rng.choice((sysid, 0))

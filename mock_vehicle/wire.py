@@ -52,10 +52,19 @@ def clamp_value(ftype: str, value: Any) -> Any:
     return int(x) if not isinstance(value, int) else value
 
 
+def fields(msg_or_class: Any) -> list[tuple[str, str, int]]:
+    """(name, MAVLink type, array length or 0) of each field.
+
+    pymavlink lists fieldtypes in declaration order but array_lengths in wire order.
+    """
+    lengths = dict(zip(msg_or_class.ordered_fieldnames, msg_or_class.array_lengths))
+    return [(name, ftype, lengths[name]) for name, ftype in zip(msg_or_class.fieldnames, msg_or_class.fieldtypes)]
+
+
 def clamp_fields(msg: Any) -> int:
     """Clamp every field of msg in place to its type (and arrays to their length); returns fields changed."""
     changed = 0
-    for name, ftype, length in zip(msg.fieldnames, msg.fieldtypes, msg.array_lengths):
+    for name, ftype, length in fields(msg):
         value = getattr(msg, name)
         if ftype == "char":
             raw = value.encode("utf-8", "replace") if isinstance(value, str) else bytes(value or b"")
