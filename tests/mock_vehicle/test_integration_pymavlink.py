@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -173,6 +174,13 @@ def run_cli(*args: str, timeout_s: float = 10.0) -> subprocess.CompletedProcess:
     (["--layout", "/nonexistent/layout.toml"], "layout"),
     (["--autopilot", "inav"], "--autopilot"),
     (["--sensor-name", "WAYTOOLONGNAME"], "--sensor-name"),
+    (["--param", "MOCK_BATT_CELLS=16"], "MOCK_BATT_CELLS must be in [1, 14]"),
+    (["--param", "MOCK_WIND_N=3e38"], "MOCK_WIND_N"),
+    (["--param", "MOCK_GPS_NOISE=3e38"], "MOCK_GPS_NOISE"),
+    (["--param", "GUID_TIMEOUT=nan"], "GUID_TIMEOUT must be finite"),
+    (["--param", "MOCK_GPS_FIX_S=0"], "MOCK_GPS_FIX_S"),
+    (["--autopilot", "px4", "--param", "COM_OBL_RC_ACT=2147483648"], "COM_OBL_RC_ACT"),
+    (["--signing-usb-link", "2"], "--signing-usb-link"),
 ])
 def test_cli_errors_are_one_line_without_traceback(args, needle, capsys):
     from mock_vehicle.cli import main
@@ -184,6 +192,15 @@ def test_cli_errors_are_one_line_without_traceback(args, needle, capsys):
     assert code == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("mock-vehicle: error:") and needle in lines[0]
+
+
+def test_default_field_without_field_flag_and_none_turns_the_sensor_off():
+    from mock_vehicle.cli import build_parser, make_config
+
+    cfg = make_config(build_parser().parse_args([]))
+    assert float(cfg.field_obj.brightness(np.array([0.0, 0.0]))) == pytest.approx(10.0)  # 50 m from the darkest point
+    assert float(cfg.field_obj.brightness(np.array([30.0, 40.0]))) == pytest.approx(0.0)
+    assert make_config(build_parser().parse_args(["--field", "none"])).field_obj is None
 
 
 def test_port_in_use_is_a_one_line_error():
