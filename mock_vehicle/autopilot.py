@@ -280,7 +280,7 @@ class Autopilot:
         self.arm_time_s = self.ground_since_s = self.now_s
         self.has_taken_off = False
         if self.estimator.origin_set and self.landed:
-            self.home_ned = self.reported_ned()  # home is reset to where the vehicle arms
+            self._set_home(self.reported_ned())  # home is reset to where the vehicle arms
         self.body.set_motors(True)
         self.flavour.on_armed(self, force)
         self.event("arm", forced=force)
@@ -301,6 +301,11 @@ class Autopilot:
         self.flavour.on_disarmed(self, reason)
         self.event("disarm", reason=reason)
         return ACCEPTED
+
+    def _set_home(self, ned: tuple[float, float, float]) -> None:
+        """AP_AHRS::set_home: store it and send HOME_POSITION on every link (GCS_SEND_MESSAGE(MSG_HOME))."""
+        self.home_ned = ned
+        self.send(telemetry.home_position(self))
 
     def took_off(self, alt_m: float | None) -> None:
         """The vehicle left the ground (take-off command or a climbing offboard setpoint)."""
@@ -406,7 +411,7 @@ class Autopilot:
             if ev == "origin_set":
                 self.ekf_origin_ned = (n, e, d)
                 if self.home_ned is None:
-                    self.home_ned = (n, e, d)
+                    self._set_home((n, e, d))
         self.event(f"ekf_{ev}")
 
     def _fault_events(self, t: float) -> None:

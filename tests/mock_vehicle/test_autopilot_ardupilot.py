@@ -357,8 +357,10 @@ def test_streams_give_every_message_once_asked():
 
 def test_only_heartbeat_until_asked():
     h = Harness()
+    assert len(h.messages("HOME_POSITION")) == 1  # sent once, unasked, when home is set (AP_AHRS::set_home)
+    h.clear()
     h.run(3.0)
-    assert {m.get_type() for _, m in h.out} <= {"HEARTBEAT", "STATUSTEXT"}
+    assert {m.get_type() for _, m in h.out} == {"HEARTBEAT"}
 
 
 def test_set_message_interval_changes_the_rate_and_disables():
