@@ -19,7 +19,7 @@ from typing import Any, Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mock_vehicle import inbox, telemetry
+from mock_vehicle import inbox, power, telemetry
 from mock_vehicle.ardupilot import ArduPilotFlavour
 from mock_vehicle.battery import Battery
 from mock_vehicle.control import FlightControl
@@ -38,7 +38,7 @@ from shiner_uav.core.geodesy import GeoPoint
 ARDUPILOT = "ardupilot"
 PX4 = "px4"
 FLAVOURS = (ARDUPILOT, PX4)
-REBOOT_SILENT_S = 3.0  # reset and bootloader before the boot timeline starts again
+REBOOT_SILENT_S = power.REBOOT_SILENT_S
 
 
 @dataclass
@@ -333,7 +333,7 @@ class Autopilot:
         else:
             t_f = now_s - self.start_s
             est.update(now_s - self.boot_s, faults.gps_lost(t_f), faults.gps_offset_ne_m(t_f) != (0.0, 0.0))
-            self._fault_events(t_f)
+            power.fault_events(self, t_f)
         if not est.answering:
             self.outbox.clear()
             return []
@@ -372,37 +372,11 @@ class Autopilot:
             flavour.periodic(self)
 
     def _reboot_pending(self, now_s: float) -> bool:
-        """Reboot fault: silent, motors off, then the boot timeline from zero. True while silent."""
-        if self._reboot_until_s is not None:
-            if now_s < self._reboot_until_s:
-                return True
-            self._reboot_until_s = None
-            self._boot(now_s)
-            self.event("boot")
-            return False
-        faults = self.faults
-        if faults is None:
-            return False
-        t = self.t_faults_s()
-        if faults.die_at_s is not None and t >= faults.die_at_s:
-            self.dead = True
-            self.armed = False
-            self.body.set_motors(False)
-            self.event("died")
-            return True
-        if faults.reboot_at_s is not None and not self._rebooted and t >= faults.reboot_at_s:
-            self._rebooted = True
-            self.request_reboot("fault")
-            return True
-        return False
+        return power.reboot_pending(self, now_s)
 
     def request_reboot(self, reason: str = "command") -> None:
         """Reboot: silent for REBOOT_SILENT_S with the motors off (in the air it falls), then boot."""
-        self._reboot_until_s = self.now_s + REBOOT_SILENT_S
-        self.armed = False
-        self.body.set_motors(False)
-        self.body.command((0.0, 0.0, 0.0))
-        self.event("reboot", silent_s=REBOOT_SILENT_S, reason=reason)
+        power.request_reboot(self, reason)
 
     def _estimator_event(self, ev: str) -> None:
         if ev in ("origin_set", "gps_lost"):  # the filter's position freezes here until it fuses the GPS again
@@ -413,19 +387,6 @@ class Autopilot:
                 if self.home_ned is None:
                     self._set_home((n, e, d))
         self.event(f"ekf_{ev}")
-
-    def _fault_events(self, t: float) -> None:
-        """Log the start and end of each injected fault window as events."""
-        f = self.faults
-        active = {
-            "gps_loss": f.gps_lost(t), "gps_glitch": f.gps_offset_ne_m(t) != (0.0, 0.0),
-            "sensor_dropout": f.sensor_dropped(t), "sensor_stuck": f.sensor_stuck_at(t) is not None,
-            "sensor_nan": f.sensor_nan(t), "link_outage": bool(f.outages) and any(a <= t < b for a, b in f.outages),
-        }
-        for kind, on in active.items():
-            if on != self._faults_active.get(kind, False):
-                self._faults_active[kind] = on
-                self.event("fault_start" if on else "fault_end", kind=kind)
 
     def _fence(self) -> None:
         if self.landed or self.home_ned is None:

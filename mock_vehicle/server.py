@@ -141,12 +141,14 @@ class Server:
             spawn[k, :2] = cfg.spawn_ne_m[k] if k < len(cfg.spawn_ne_m) else (0.0, 0.0)
         self.fleet = Fleet(spawn, rate_hz=cfg.physics_hz, seed=cfg.seed)
         self.fleet.advance_to(self.t0)
-        brightness = None
+        brightness: Callable[[float, float], float] | None = None
         if cfg.field_obj is not None:
             fobj = cfg.field_obj
 
-            def brightness(n: float, e: float) -> float:
+            def sample(n: float, e: float) -> float:
                 return float(fobj.brightness(np.array([n, e], dtype=float)))
+
+            brightness = sample
 
         self.hosts: list[VehicleHost] = []
         for k in range(cfg.count):
