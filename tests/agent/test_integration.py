@@ -26,6 +26,7 @@ MOCK = shutil.which("mock-vehicle") or str(Path(sys.executable).with_name("mock-
 AGENT = [sys.executable, "-m", "shiner_uav.cli", "agent"]
 
 pytestmark = pytest.mark.skipif(not Path(MOCK).exists(), reason="mock-vehicle is not installed")
+FAST_BOOT = 0.05  # MOCK_BOOT_SCALE where the boot is not the subject: the EKF uses GPS at 2 s
 
 
 def _config(tmp_path: Path, **sections: dict) -> Path:
@@ -61,7 +62,12 @@ class Procs:
         self.procs: list[subprocess.Popen] = []
 
     def mock(self, port: int, tmp_path: Path, count: int = 1, extra: tuple[str, ...] = (),
-             layout: list[list[float]] | None = None, kind: str = "udpin") -> subprocess.Popen:
+             layout: list[list[float]] | None = None, kind: str = "udpin",
+             boot_scale: float = FAST_BOOT) -> subprocess.Popen:
+        """A mock process; boot_scale 1.0 is the realistic cold boot (~40 s on ArduPilot, ~13 s on
+        PX4), FAST_BOOT for the tests whose subject is not the boot."""
+        if boot_scale != 1.0:
+            extra = (*extra, "--param", f"MOCK_BOOT_SCALE={boot_scale:g}")
         args = [MOCK, "--sysid", "1", "--count", str(count), "--mavlink", f"{kind}:127.0.0.1:{port}",
                 "--origin", ORIGIN, "--field", "cone", "--events", str(tmp_path / "events.jsonl"),
                 "--record", str(tmp_path / "truth.csv"), "--quiet", *extra]
@@ -193,7 +199,8 @@ def test_three_vehicles_fly_from_the_ground_to_landing(procs, tmp_path):
     port = free_ports(3, 17000, 17300)
     swarm = f"it-{uuid.uuid4().hex[:8]}"
     # the agents listen (udpin) and the mock sends to them: garbage can reach the agents' port
-    procs.mock(port, tmp_path, count=3, layout=[[0.0, 0.0], [6.0, 0.0], [0.0, 6.0]], kind="udpout")
+    # the realistic cold boot (issue 8): the three agents, on both backends, wait for the EKF
+    procs.mock(port, tmp_path, count=3, layout=[[0.0, 0.0], [6.0, 0.0], [0.0, 6.0]], kind="udpout", boot_scale=1.0)
     cfg = _config(tmp_path)
     # a mixed swarm: agent 3 uses the mavsdk backend; agent 2's clock is 5.3 s behind (a Pi without RTC/NTP)
     agents = {i: procs.agent(i, port + i - 1, cfg, swarm, tmp_path / "rec", "--steps", "6", "--wait-swarm", "3",
@@ -209,7 +216,7 @@ def test_three_vehicles_fly_from_the_ground_to_landing(procs, tmp_path):
     session = zenoh.open(load_zenoh_config(None)[0])
     try:
         try:
-            agents[1].wait_for(lambda ev: len([e for e in ev if e.get("event") == "step"]) >= 1, 60)
+            agents[1].wait_for(lambda ev: len([e for e in ev if e.get("event") == "step"]) >= 1, 120)  # a 40 s cold boot first
         except AssertionError:
             raise AssertionError({i: (a.phases(), a.of("failsafe"), a.of("info"), a.proc.poll()) for i, a in agents.items()})
         for _ in range(20):
@@ -324,7 +331,7 @@ def test_sigkill_mid_flight_vehicle_brakes_on_its_own_timeout(procs, tmp_path, b
 def test_px4_flight_with_the_mavsdk_backend(procs, tmp_path):
     port = free_ports(1, 17700, 17900)
     swarm = f"it-{uuid.uuid4().hex[:8]}"
-    procs.mock(port, tmp_path, extra=("--autopilot", "px4"))
+    procs.mock(port, tmp_path, extra=("--autopilot", "px4"), boot_scale=1.0)  # PX4's realistic boot (~13 s)
     cfg = _config(tmp_path)
     agent = procs.agent(1, port, cfg, swarm, tmp_path / "rec", "--steps", "3", "--backend", "mavsdk")
     code = agent.wait(60)

@@ -60,7 +60,7 @@ def mock_vehicle(request):
     """Start mock-vehicle with the flavour in request.param; yield its port; always kill it."""
     flavour = request.param
     port = _mock_port()
-    params = ["MOCK_GPS_FIX_S=0.5"]
+    params = ["MOCK_BOOT_SCALE=0.05"]  # the EKF uses GPS at 2 s (the boot is not the subject here)
     params += ["LAND_SPEED=200", "WPNAV_SPEED_UP=300"] if flavour == "ardupilot" else \
         ["MPC_LAND_SPEED=2.0", "COM_DISARM_LAND=0.5", "COM_OF_LOSS_T=3.0"]  # lenient on a loaded CI box
     cmd = [*MOCK, "--sysid", "1", "--count", "2", "--mavlink", f"udpin:127.0.0.1:{port}", "--autopilot", flavour,
@@ -93,6 +93,12 @@ def mock_vehicle(request):
                 proc.wait(5.0)
 
 
+def _estimate_ready(v) -> bool:
+    """A 3D fix, an EKF absolute horizontal position not in constant position mode, pre-arm healthy."""
+    return (v.gps_fix_type >= 3 and v.position_time_s is not None and v.ekf_flags is not None
+            and bool(v.ekf_flags & 0x10) and not v.ekf_flags & 0x80 and v.prearm_ok is not False)
+
+
 def _north_m(lat_deg: float) -> float:
     return (lat_deg - ORIGIN[0]) * math.pi / 180.0 * 6_378_137.0
 
@@ -122,8 +128,8 @@ async def _fly(backend: str, flavour: str, port: int, sysid: int) -> None:
         await link.wait_heartbeat(10.0)
         await link.request_streams(10.0)
         assert link.state().autopilot == flavour
-        await _until(lambda: link.state().gps_fix_type >= 3 and link.state().position_time_s is not None,
-                     20.0, "GPS fix", link)
+        # the strict mock refuses arming until its estimator uses the GPS: wait for what it reports
+        await _until(lambda: _estimate_ready(link.state()), 20.0, "EKF using GPS and pre-arm checks", link)
         if flavour == "px4":
             streaming = True  # OFFBOARD needs a setpoint stream first
             await asyncio.sleep(1.2)
