@@ -46,8 +46,14 @@ class PositionJudgement:
 
 
 def heartbeat_fresh(v: VehicleState, now_s: float, cfg: AgentConfig) -> bool:
+    """The autopilot is heard: it sent a HEARTBEAT once, and some message (of any kind) within
+    timeouts.heartbeat_lost_s. Under heavy packet loss three HEARTBEATs in a row go missing
+    (2.7% a second at 30% loss) while ten other messages a second still arrive: the link is alive."""
     hb = v.heartbeat_time_s
-    return hb is not None and now_s - hb <= cfg.timeouts.heartbeat_lost_s
+    if hb is None:
+        return False
+    last = hb if v.autopilot_heard_s is None else max(hb, v.autopilot_heard_s)
+    return now_s - last <= cfg.timeouts.heartbeat_lost_s
 
 
 def sensor_fresh(v: VehicleState, now_s: float, cfg: AgentConfig) -> bool:

@@ -58,6 +58,7 @@ class VehicleState:
     """Latest snapshot of the vehicle as heard over the link."""
 
     heartbeat_time_s: float | None = None
+    autopilot_heard_s: float | None = None  # receipt of the last message of any kind from the autopilot (sysid, 1)
     autopilot: str | None = None  # "ardupilot" | "px4"
     mode: str = "UNKNOWN"  # "GUIDED","OFFBOARD","LOITER","HOLD","LAND","RTL",... or "UNKNOWN(<custom_mode>)"
     armed: bool = False

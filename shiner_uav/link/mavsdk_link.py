@@ -340,6 +340,9 @@ class MavsdkLink(StreamRequests, LinkResources):
             if flavour is None:
                 self.counters["other_component"] += 1
                 return
+        if m.component_id == 1:
+            self._fields["autopilot_heard_s"] = now  # the link is alive: any message counts, not only HEARTBEAT
+        if name == "HEARTBEAT":
             f = self._fields
             f["heartbeat_time_s"] = now
             f["autopilot"] = flavour

@@ -266,6 +266,9 @@ class PymavlinkLink(StreamRequests, LinkResources):
             if flavour is None:  # a GCS or companion reusing the vehicle's sysid and component
                 self.counters["other_component"] += 1
                 return False
+        if src_comp == AUTOPILOT_COMPONENT:
+            f["autopilot_heard_s"] = now  # the link is alive: any message counts, not only HEARTBEAT
+        if mtype == "HEARTBEAT":
             f["heartbeat_time_s"] = now
             f["autopilot"] = flavour
             self._custom_mode = msg.custom_mode

@@ -63,12 +63,14 @@ class FakeLink:
         self.counters: dict[str, int] = {"messages": 0, "bad_packets": 0, "wrong_sysid": 0}
         # fault knobs
         self.silent = False  # no heartbeat (autopilot gone)
+        self.heartbeats_lost = False  # HEARTBEATs lost (packet loss) while the other messages still arrive
         self.position_frozen = False
         self.sensor_frozen = False
         self.gps_fix = gps_fix
         self.battery_pct: float | None = 80.0
         self.reject: dict[str, int] = {}  # command name -> MAV_RESULT to refuse with
         self._hb_time = clock.now()
+        self._heard_time = clock.now()
         self._pos_time = clock.now()
         self._sensor_time = clock.now()
         self._sensor_value = self.brightness(self.pos[:2])
@@ -184,7 +186,9 @@ class FakeLink:
             self._sensor_time = now
             self._sensor_value = self.brightness(self.pos[:2])
         if not self.silent:
-            self._hb_time = now
+            self._heard_time = now
+            if not self.heartbeats_lost:
+                self._hb_time = now
 
     # -- VehicleLink ----------------------------------------------------------------
     async def open(self) -> None:
@@ -219,7 +223,7 @@ class FakeLink:
         arming = [(t, x) for t, x in self.statustexts if x.startswith("PreArm")]
         boot = self.boot_s()
         return VehicleState(
-            heartbeat_time_s=self._hb_time, autopilot=self.autopilot, mode=self.mode, armed=self.armed,
+            heartbeat_time_s=self._hb_time, autopilot_heard_s=self._heard_time, autopilot=self.autopilot, mode=self.mode, armed=self.armed,
             in_air=self.in_air, gps_fix_type=fix, gps_satellites=12 if fix >= 3 else 0, gps_time_s=now,
             ekf_flags=self.ekf_flags() if self.report_ekf else None, ekf_time_s=now if self.report_ekf else None,
             prearm_ok=boot >= BOOT_PREARM_S and not self.gps_lost, sys_status_time_s=now,

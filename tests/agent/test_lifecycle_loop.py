@@ -190,6 +190,29 @@ def test_heartbeat_lost_stops_sending_reconnects_and_resumes(harness):
     run_async(main())
 
 
+def test_heartbeats_lost_while_other_messages_arrive_keep_the_agent_flying_and_streaming(harness):
+    """30% packet loss drops three HEARTBEATs in a row now and then; the position, GPS and EKF
+    reports still arrive: the link is alive, the agent neither stops sending nor reconnects."""
+    async def main():
+        h = harness()
+        h.add(1, steps=12)
+        await h.run_until(lambda: len(h.of(1, "step")) >= 2, 60)
+        link = h.links[1]
+        link.heartbeats_lost = True
+        t_lost = h.clock.now()
+        n_requests = sum(1 for c in link.commands if c[0] == "request_streams")
+        await h.run(6.0)
+        assert h.runners[1].lifecycle.phase.value == "swarming"
+        assert not [f for f in h.of(1, "failsafe") if f["kind"] == "heartbeat_lost"]
+        gaps = np.diff([t for t, _ in link.sent if t >= t_lost])
+        assert len(gaps) > 50 and gaps.max() <= 0.11  # the 10 Hz stream never paused
+        link.heartbeats_lost = False
+        assert await h.run_until_done(60) == {1: EXIT_OK}
+        assert sum(1 for c in link.commands if c[0] == "request_streams") == n_requests
+
+    run_async(main())
+
+
 def test_heartbeat_back_but_mode_changed_hands_off(harness):
     async def main():
         cfg = base_config(failsafe={"pilot_mode_change": "exit"})

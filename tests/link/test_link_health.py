@@ -81,3 +81,27 @@ def test_cold_boot_health_reports_reach_the_vehicle_state(udp_port, backend, fla
             await fake.stop()
 
     run(main())
+
+
+@pytest.mark.parametrize("text", [
+    "PreArm: Need Position Estimate",  # ArduPilot's periodic report (AP_Arming::check_failed, report=true)
+    "Arm: GPS 1: Bad fix",  # ArduPilot during an arming attempt
+    "Preflight Fail: No valid global position estimate",  # PX4 1.14 health and arming checks
+    "Arming denied: Resolve system health failures first",  # PX4 1.14 commander
+])
+def test_every_arming_refusal_wording_is_kept_as_the_arming_reason(text):
+    from shiner_uav.link.base import is_arming_text
+    from shiner_uav.link.telemetry import apply_health
+
+    assert is_arming_text(text)
+    fields: dict = {}
+    apply_health(fields, "STATUSTEXT", {"text": text.encode() + b"\x00" * 8}.get, 12.5, "ardupilot")
+    assert fields["arming_text"] == text and fields["arming_text_time_s"] == 12.5
+
+
+@pytest.mark.parametrize("text", ["Arming motors", "Disarming motors", "EKF3 IMU0 is using GPS", "Armed by external",
+                                  "Throttle armed"])
+def test_other_statustexts_are_not_arming_reasons(text):
+    from shiner_uav.link.base import is_arming_text
+
+    assert not is_arming_text(text)
