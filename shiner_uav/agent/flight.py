@@ -25,7 +25,16 @@ from shiner_uav.agent.actions import (
     Tick,
 )
 from shiner_uav.agent.ground import GroundPhases
-from shiner_uav.agent.health import airborne, climbing, heartbeat_fresh, judge_position, sensor_fresh
+from shiner_uav.agent.health import (
+    GPS_GLITCH,
+    GPS_LOST,
+    POSITION_STALE,
+    airborne,
+    climbing,
+    heartbeat_fresh,
+    judge_position,
+    sensor_fresh,
+)
 from shiner_uav.agent.machine import END_MODES
 from shiner_uav.link.modes import PX4, modes_match
 
@@ -61,9 +70,18 @@ class FlightPhases(GroundPhases):
                       and phase in (Phase.TAKEOFF, Phase.READY, Phase.SWARMING, Phase.HOLD))
         if not mode_ok or armed_lost:
             what = f"mode {v.mode}" if not mode_ok else "disarmed"
-            text = v.statustext if v.statustext_time_s is not None and \
-                t.now_s - v.statustext_time_s <= _AUTOPILOT_FAILSAFE_TEXT_S else ""
-            if "failsafe" in text.lower():
+            text = v.failsafe_text if v.failsafe_text_time_s is not None and \
+                t.now_s - v.failsafe_text_time_s <= _AUTOPILOT_FAILSAFE_TEXT_S else ""
+            position_hold = phase is Phase.HOLD and any(k in (GPS_LOST, POSITION_STALE, GPS_GLITCH)
+                                                        for k, _ in self._hold.values())
+            landing = v.armed and modes_match(self.flavour, "LAND", v.mode)
+            if landing and phase in AIR_PHASES and (text or position_hold):
+                # ArduCopter's EKF failsafe (ekf_check.cpp: "EKF variance", then LAND) or PX4's
+                # "no position estimate, landing": the landing the agent would have begun itself
+                detail = f"{what}: {text}" if text else f"{what} while holding without a position"
+                self._follow_autopilot_landing(detail, t.now_s, out)
+                return True
+            if text:
                 self._failsafe("autopilot_failsafe", "stop", t.now_s, out, detail=f"{what}: {text}")
                 return True
             action = self.cfg.failsafe.pilot_mode_change
@@ -108,6 +126,20 @@ class FlightPhases(GroundPhases):
             self._enter(Phase.HOLD, now_s, out)
         self._hold.setdefault(key, (kind, now_s))
         self.setpoint = "zero"
+
+    def _follow_autopilot_landing(self, detail: str, now_s: float, out: list[Action]) -> None:
+        """The autopilot's own failsafe switched to LAND: send nothing, watch the landing as the agent's
+        own (a pilot switching away from LAND still takes over), exit with EXIT_FAILSAFE once disarmed."""
+        out.append(Log({"event": "failsafe", "kind": "autopilot_failsafe", "action": "land", "detail": detail}))
+        if self.phase is Phase.SWARMING:
+            self._pause_swarm(now_s)
+        self._end_mode = "LAND"
+        self._exit_code_after_landing = EXIT_FAILSAFE
+        self._end_reason = f"the autopilot's failsafe ended the flight ({detail}); landed"
+        self._hold.clear()
+        self._pending = None
+        self.setpoint = "none"
+        self._enter(Phase.LANDING, now_s, out)
 
     def _failsafe(self, kind: str, action: str, now_s: float, out: list[Action], detail: str = "") -> None:
         entry = {"event": "failsafe", "kind": kind, "action": action}

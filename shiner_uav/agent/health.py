@@ -34,6 +34,7 @@ ARDUPILOT_EKF_UNINITIALIZED = 0x0400  # EKF_STATUS_REPORT only (ESTIMATOR_STATUS
 
 POSITION_STALE = "position_stale"
 GPS_LOST = "gps_lost"
+GPS_GLITCH = "gps_glitch"
 
 
 @dataclass(frozen=True)

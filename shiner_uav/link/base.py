@@ -74,6 +74,8 @@ class VehicleState:
     statustext_time_s: float | None = None
     arming_text: str = ""  # its latest STATUSTEXT about arming ("PreArm: ...", "Arm: ...", "Arming denied ...")
     arming_text_time_s: float | None = None
+    failsafe_text: str = ""  # its latest STATUSTEXT announcing a failsafe of its own ("EKF variance", "Failsafe ...")
+    failsafe_text_time_s: float | None = None
     system_time_unix_s: float | None = None  # SYSTEM_TIME.time_unix_usec (GPS time); None while 0
     system_time_rx_s: float | None = None  # receipt of that SYSTEM_TIME
     position_time_s: float | None = None
@@ -140,6 +142,18 @@ def is_arming_text(text: str) -> bool:
     """Whether a STATUSTEXT explains an arming refusal."""
     low = text.strip().lower()
     return low.startswith(ARMING_TEXT_PREFIXES) or "arming denied" in low or "prearm" in low
+
+
+FAILSAFE_TEXT_MARKS = ("failsafe", "ekf variance", "fence breach", "geofence", "battery level", "battery 1 is")
+"""STATUSTEXT wordings of an autopilot's own failsafe: ArduCopter "EKF variance" (ekf_check.cpp), "GCS Failsafe",
+"Fence Breached: ...", "Battery 1 is low ..."; PX4 1.14 "Failsafe activated: ...", "Geofence violated",
+"Low battery level!"."""
+
+
+def is_failsafe_text(text: str) -> bool:
+    """Whether a STATUSTEXT announces one of the autopilot's own failsafes."""
+    low = text.strip().lower()
+    return any(mark in low for mark in FAILSAFE_TEXT_MARKS)
 
 
 def clean_statustext(raw: object) -> str:

@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from shiner_uav.link.base import LinkError, clean_statustext, is_arming_text
+from shiner_uav.link.base import LinkError, clean_statustext, is_arming_text, is_failsafe_text
 from shiner_uav.link.modes import ARDUPILOT, PX4, result_name
 
 log = logging.getLogger(__name__)
@@ -116,6 +116,9 @@ def apply_health(fields: dict[str, Any], mtype: str, get: Callable[[str], Any], 
             if is_arming_text(text):
                 fields["arming_text"] = text
                 fields["arming_text_time_s"] = now_s
+            elif is_failsafe_text(text):
+                fields["failsafe_text"] = text
+                fields["failsafe_text_time_s"] = now_s
     elif mtype == "SYSTEM_TIME":
         usec = _int(get, "time_unix_usec")
         # 0 until the autopilot knows the time (from GPS); anything before 2020 is not a real time

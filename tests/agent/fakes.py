@@ -20,7 +20,7 @@ import numpy as np
 
 from shiner_uav.clock import FakeClock
 from shiner_uav.core.geodesy import GeoPoint, ned_to_geodetic
-from shiner_uav.link.base import CommandRejected, LinkError, VehicleState
+from shiner_uav.link.base import CommandRejected, LinkError, VehicleState, is_arming_text, is_failsafe_text
 from shiner_uav.link.modes import modes_match, normalise_mode
 
 UNIX_BASE_S = 1_700_000_000.0
@@ -220,7 +220,8 @@ class FakeLink:
             lat, lon, alt = 0.0, 0.0, -0.02  # what ArduPilot sends before its EKF has an origin
         fix = self._fix()
         text_t, text = self.statustexts[-1] if self.statustexts else (None, "")
-        arming = [(t, x) for t, x in self.statustexts if x.startswith("PreArm")]
+        arming = [(t, x) for t, x in self.statustexts if is_arming_text(x)]
+        failsafe = [(t, x) for t, x in self.statustexts if not is_arming_text(x) and is_failsafe_text(x)]
         boot = self.boot_s()
         return VehicleState(
             heartbeat_time_s=self._hb_time, autopilot_heard_s=self._heard_time, autopilot=self.autopilot, mode=self.mode, armed=self.armed,
@@ -229,6 +230,7 @@ class FakeLink:
             prearm_ok=boot >= BOOT_PREARM_S and not self.gps_lost, sys_status_time_s=now,
             statustext=text, statustext_time_s=text_t,
             arming_text=arming[-1][1] if arming else "", arming_text_time_s=arming[-1][0] if arming else None,
+            failsafe_text=failsafe[-1][1] if failsafe else "", failsafe_text_time_s=failsafe[-1][0] if failsafe else None,
             system_time_unix_s=UNIX_BASE_S + now if self.system_time and boot >= BOOT_GPS_FIX_S else None,
             system_time_rx_s=now if self.system_time and boot >= BOOT_GPS_FIX_S else None,
             position_time_s=self._pos_time, lat_deg=lat, lon_deg=lon, alt_amsl_m=alt,

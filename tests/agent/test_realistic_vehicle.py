@@ -5,8 +5,9 @@ the autopilot's own failsafe, an autopilot reboot on the ground, and the hard li
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from shiner_uav.agent.lifecycle import EXIT_FAILSAFE, EXIT_HEARTBEAT, EXIT_LIMIT, EXIT_OK
+from shiner_uav.agent.lifecycle import EXIT_FAILSAFE, EXIT_HEARTBEAT, EXIT_LIMIT, EXIT_OK, EXIT_PILOT
 
 from .conftest import base_config, run_async
 from .fakes import BOOT_EKF_GPS_S
@@ -253,5 +254,44 @@ def test_no_reference_and_no_go_waits_on_the_ground_naming_what_is_missing(harne
         ack = runner.operator_command("go")
         assert ack is not None and not ack.accepted and ack.detail.startswith("no reference point")
         await h.stop()
+
+    run_async(main())
+
+
+@pytest.mark.parametrize("text", ["EKF variance", None])  # None: the STATUSTEXT was lost on the link
+def test_gps_loss_holds_then_follows_the_autopilots_ekf_failsafe_landing(harness, text):
+    """ArduCopter's EKF failsafe lands a vehicle about 6 s after a GPS loss (5 s of dead reckoning, then
+    1 s of not navigating: ekf_check.cpp), before the agent's own hold_then_land_s: the agent holds, then
+    watches that landing as its own and exits with EXIT_FAILSAFE, never as a pilot's take-over."""
+    async def main():
+        h = harness()
+        h.add(1, steps=50)
+        await h.run_until(lambda: len(h.of(1, "step")) >= 2, 60)
+        link = h.links[1]
+        link.gps_lost = True
+        await h.run(6.0)
+        assert h.runners[1].lifecycle.phase.value == "hold"
+        if text:
+            link.statustext(text)
+        link.set_mode_by_pilot("LAND")
+        codes = await h.run_until_done(60)
+        assert codes == {1: EXIT_FAILSAFE}
+        kinds = [(f["kind"], f["action"]) for f in h.of(1, "failsafe") if f["kind"] != "no_neighbours"]
+        assert kinds[0] == ("gps_lost", "hold") and kinds[-1] == ("autopilot_failsafe", "land")
+        assert not [k for k, _ in kinds if k == "pilot_mode_change"]
+        assert h.phases(1)[-3:] == ["hold", "landing", "done"]
+        assert "the autopilot's failsafe ended the flight" in h.of(1, "exit")[0]["reason"]
+
+    run_async(main())
+
+
+def test_a_pilots_land_while_swarming_is_still_a_pilot(harness):
+    async def main():
+        h = harness(base_config(failsafe={"pilot_mode_change": "exit"}))
+        h.add(1, steps=50)
+        await h.run_until(lambda: len(h.of(1, "step")) >= 2, 60)
+        h.links[1].set_mode_by_pilot("LAND")  # no failsafe text, the position is fine: a pilot
+        codes = await h.run_until_done(30)
+        assert codes == {1: EXIT_PILOT}
 
     run_async(main())
