@@ -169,13 +169,17 @@ class HardLimitsConfig(_Config):
 class HealthConfig(_Config):
     """What a healthy vehicle reports: a 3D fix with at least min_satellites (when reported), an
     EKF with an absolute horizontal position, pre-arm checks passing; reports older than
-    status_stale_s (GPS_RAW_INT, SYS_STATUS, EKF_STATUS_REPORT / ESTIMATOR_STATUS) are not trusted."""
+    status_stale_s (GPS_RAW_INT, SYS_STATUS, EKF_STATUS_REPORT / ESTIMATOR_STATUS) are not trusted.
+    sensor_stuck_m: a sensor value exactly unchanged while the vehicle moved this far (metres, in the
+    air) is a stuck sensor; 0 turns the check off (a field with flat regions, a coarse sensor)."""
 
     min_satellites: int = 6
     status_stale_s: float = 3.0
+    sensor_stuck_m: float = 5.0
 
     def __post_init__(self) -> None:
         require_positive(self, "status_stale_s")
+        require_non_negative(self, "sensor_stuck_m")
         if self.min_satellites < 0:
             raise ValueError(f"`min_satellites` must be >= 0, got {self.min_satellites}")
 

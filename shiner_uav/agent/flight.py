@@ -113,8 +113,11 @@ class FlightPhases(GroundPhases):
         pos = judge_position(t.vehicle, t.now_s, self.cfg)
         if not pos.ok:
             reasons["position"] = (pos.kind, pos.detail)
-        if resume is not Phase.TAKEOFF and not sensor_fresh(t.vehicle, t.now_s, self.cfg):
-            reasons["sensor"] = ("sensor_stale", "no fresh sensor value")
+        if resume is not Phase.TAKEOFF:
+            if not sensor_fresh(t.vehicle, t.now_s, self.cfg):
+                reasons["sensor"] = ("sensor_stale", "no fresh sensor value")
+            elif self._sensor_watch.problem is not None:
+                reasons["sensor"] = ("sensor_stuck", self._sensor_watch.problem)
         return reasons
 
     def _enter_hold(self, key: str, kind: str, now_s: float, out: list[Action]) -> None:

@@ -8,7 +8,10 @@ counts only when
 - GPS_RAW_INT says a 3D fix (fix_type >= 3), fresh,
 - the estimator (EKF_STATUS_REPORT on ArduPilot, ESTIMATOR_STATUS on PX4, same bits; ArduPilot
   AP_NavEKF3 send_status_report, PX4 mavlink ESTIMATOR_STATUS stream) has an absolute horizontal
-  position (0x10) and is not in constant position mode (0x80), fresh, once it has reported at all.
+  position (0x10) and is not in constant position mode (0x80), fresh, once it has reported at all,
+  and flags no GPS glitch (ArduPilot 0x8000, PX4 0x400),
+- the reports have not jumped farther than the vehicle can fly (shiner_uav/link/plausibility.py: the
+  link then keeps the last plausible position and says since when the reports are implausible).
 Before take-off also: enough satellites, SYS_STATUS's MAV_SYS_STATUS_PREARM_CHECK healthy (when
 the autopilot reports that bit), a fresh sensor value and a known autopilot.
 """
@@ -31,6 +34,8 @@ EKF_POS_VERT_ABS = 0x0020
 EKF_CONST_POS_MODE = 0x0080
 EKF_PRED_POS_HORIZ_ABS = 0x0200
 ARDUPILOT_EKF_UNINITIALIZED = 0x0400  # EKF_STATUS_REPORT only (ESTIMATOR_STATUS uses 0x400 for a GPS glitch)
+ARDUPILOT_EKF_GPS_GLITCHING = 0x8000  # EKF_STATUS_REPORT EKF_GPS_GLITCHING (ardupilotmega.xml)
+PX4_GPS_GLITCH = 0x0400  # ESTIMATOR_STATUS ESTIMATOR_GPS_GLITCH (common.xml)
 
 POSITION_STALE = "position_stale"
 GPS_LOST = "gps_lost"
@@ -68,7 +73,10 @@ def _age(t: float | None, now_s: float) -> float:
 
 
 def position_problems(v: VehicleState, now_s: float, cfg: AgentConfig) -> list[tuple[str, str]]:
-    """Every reason the position is not a real, current estimate: (kind, label), worst first."""
+    """Every reason the position is not a real, current estimate: (kind, label), worst first.
+
+    Kinds: "gps_lost" (no 3D fix), "gps_glitch" (the EKF flags a glitch, or the reports jumped),
+    "position_stale" (no report, lat = lon = 0, an EKF without an absolute position)."""
     out: list[tuple[str, str]] = []
     stale_s = cfg.health.status_stale_s
     age = _age(v.position_time_s, now_s)
@@ -80,6 +88,9 @@ def position_problems(v: VehicleState, now_s: float, cfg: AgentConfig) -> list[t
         out.append((POSITION_STALE, "position (not a number)"))
     elif abs(v.lat_deg) < 1e-7 and abs(v.lon_deg) < 1e-7:
         out.append((POSITION_STALE, "position (lat = lon = 0: the EKF has no origin yet)"))
+    if v.position_jump_since_s is not None:
+        jump = f" {v.position_jump_m:.0f} m" if v.position_jump_m is not None else ""
+        out.append((GPS_GLITCH, f"plausible position (the reports jumped{jump}, more than the vehicle can fly)"))
     gps_age = _age(v.gps_time_s, now_s)
     if v.gps_fix_type < 3:
         out.append((GPS_LOST, f"GPS 3D fix (fix type {v.gps_fix_type})"))
@@ -97,6 +108,8 @@ def position_problems(v: VehicleState, now_s: float, cfg: AgentConfig) -> list[t
             out.append((POSITION_STALE, f"EKF position (flags 0x{flags:04x}: no absolute horizontal position)"))
         elif flags & EKF_CONST_POS_MODE:
             out.append((POSITION_STALE, f"EKF position (flags 0x{flags:04x}: constant position mode)"))
+        if flags & (PX4_GPS_GLITCH if v.autopilot == PX4 else ARDUPILOT_EKF_GPS_GLITCHING):
+            out.append((GPS_GLITCH, f"EKF position (flags 0x{flags:04x}: GPS glitch)"))
     return out
 
 

@@ -91,6 +91,7 @@ class Lifecycle(OperatorCommands):
             self.flavour = v.autopilot
         if v.armed:
             self._armed_seen = True
+        self._sensor_watch.update(v)
         if self._air_checks(t, out):
             return out
         getattr(self, f"_tick_{self.phase.value}")(t, out)

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 from shiner_uav.agent.actions import EXIT_OK, FLIGHT_STATE, Action, Command, Exit, Log, Phase
 from shiner_uav.agent.config import AgentConfig
+from shiner_uav.agent.sensor_watch import SensorWatch
 from shiner_uav.bus.wire import FlightState
 from shiner_uav.core.geodesy import GeoPoint
 from shiner_uav.link.base import VehicleState
@@ -81,9 +82,12 @@ class LifecycleState:
     _armed_seen: bool = False
     _takeoff_sent: bool = False
 
+    _sensor_watch: SensorWatch = field(init=False)
+
     def __post_init__(self) -> None:
         if self.cfg.reference is not None and self.reference is None:
             self.reference, self.reference_source = self.cfg.reference, "config"
+        self._sensor_watch = SensorWatch(self.cfg.health.sensor_stuck_m)
 
     # ------------------------------------------------------------------ read-outs
     @property

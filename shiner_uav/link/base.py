@@ -79,6 +79,8 @@ class VehicleState:
     system_time_unix_s: float | None = None  # SYSTEM_TIME.time_unix_usec (GPS time); None while 0
     system_time_rx_s: float | None = None  # receipt of that SYSTEM_TIME
     position_time_s: float | None = None
+    position_jump_since_s: float | None = None  # own position reports implausible since (plausibility.py)
+    position_jump_m: float | None = None  # how far the last implausible report was from where it should be
     lat_deg: float = float("nan")
     lon_deg: float = float("nan")
     alt_amsl_m: float = float("nan")

@@ -34,6 +34,7 @@ from shiner_uav.link import modes
 from shiner_uav.link.waiters import Waiters
 from shiner_uav.link.base import CommandRejected, LinkError, LinkResources, SensorSpec, VehicleState
 from shiner_uav.link.connstr import Endpoint, mavsdk_url, parse_connection
+from shiner_uav.link.plausibility import PositionFilter
 from shiner_uav.link.telemetry import StreamRequests, apply_health
 
 log = logging.getLogger(__name__)
@@ -88,7 +89,8 @@ class MavsdkLink(StreamRequests, LinkResources):
         self.stream_timeout_s = stream_timeout_s
         self.command_timeout_s = command_timeout_s
         self.counters: dict[str, int] = {"messages": 0, "other_component": 0, "setpoints": 0, "send_dropped": 0,
-                                         "bad_values": 0}
+                                         "bad_values": 0, "implausible_positions": 0}
+        self.position_filter = PositionFilter()
         if self.raw:  # only visible when the bytes pass through our own transport
             self.counters.update({"bad_packets": 0, "wrong_sysid": 0, "sent": 0})
         self._fields: dict[str, Any] = {f: getattr(VehicleState(), f) for f in VehicleState.__dataclass_fields__}
@@ -295,8 +297,12 @@ class MavsdkLink(StreamRequests, LinkResources):
     def _on_position(self, p: Any) -> None:
         now = self.clock.now()
         f = self._fields
-        f.update(position_time_s=now, lat_deg=p.latitude_deg, lon_deg=p.longitude_deg,
-                 alt_amsl_m=p.absolute_altitude_m, relative_alt_m=p.relative_altitude_m)
+        f.update(position_time_s=now, alt_amsl_m=p.absolute_altitude_m, relative_alt_m=p.relative_altitude_m)
+        if self.position_filter.offer(p.latitude_deg, p.longitude_deg, f["vn_mps"], f["ve_mps"], now):
+            f.update(lat_deg=p.latitude_deg, lon_deg=p.longitude_deg)
+        else:  # a jump no copter flies: keep the last plausible position (plausibility.py)
+            self.counters["implausible_positions"] += 1
+        f.update(position_jump_since_s=self.position_filter.since_s, position_jump_m=self.position_filter.jump_m)
         if math.isfinite(p.absolute_altitude_m) and math.isfinite(p.relative_altitude_m):
             self.home_amsl_m = p.absolute_altitude_m - p.relative_altitude_m
         self.last_seen["GLOBAL_POSITION_INT"] = now

@@ -25,6 +25,7 @@ from shiner_uav.link import modes  # noqa: E402
 from shiner_uav.link.waiters import Waiters
 from shiner_uav.link.base import CommandRejected, LinkError, LinkResources, SensorSpec, VehicleState  # noqa: E402
 from shiner_uav.link.connstr import Endpoint, parse_connection  # noqa: E402
+from shiner_uav.link.plausibility import PositionFilter
 from shiner_uav.link.telemetry import StreamRequests, apply_health  # noqa: E402
 from shiner_uav.link.transport import Transport, make_transport  # noqa: E402
 
@@ -109,7 +110,9 @@ class PymavlinkLink(StreamRequests, LinkResources):
         self.counters: dict[str, int] = {
             "messages": 0, "bad_packets": 0, "wrong_sysid": 0, "other_component": 0,
             "ack_not_for_us": 0, "sent": 0, "send_dropped": 0, "setpoints": 0, "bad_values": 0,
+            "implausible_positions": 0,
         }
+        self.position_filter = PositionFilter()
         self.mav = mavlink2.MAVLink(_Sink(self._write), srcSystem=self.sysid, srcComponent=OWN_COMPONENT)
         self.mav.robust_parsing = True
         if signing_key is not None:
@@ -276,12 +279,17 @@ class PymavlinkLink(StreamRequests, LinkResources):
             f["armed"] = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
         elif mtype == "GLOBAL_POSITION_INT":
             f["position_time_s"] = now
-            f["lat_deg"] = msg.lat * 1e-7
-            f["lon_deg"] = msg.lon * 1e-7
+            lat, lon, vn, ve = msg.lat * 1e-7, msg.lon * 1e-7, msg.vx * 0.01, msg.vy * 0.01
+            if self.position_filter.offer(lat, lon, vn, ve, now):
+                f["lat_deg"], f["lon_deg"] = lat, lon
+            else:  # a jump no copter flies: keep the last plausible position (plausibility.py)
+                self.counters["implausible_positions"] += 1
+            f["position_jump_since_s"] = self.position_filter.since_s
+            f["position_jump_m"] = self.position_filter.jump_m
             f["alt_amsl_m"] = msg.alt * 1e-3
             f["relative_alt_m"] = msg.relative_alt * 1e-3
-            f["vn_mps"] = msg.vx * 0.01
-            f["ve_mps"] = msg.vy * 0.01
+            f["vn_mps"] = vn
+            f["ve_mps"] = ve
             f["vd_mps"] = msg.vz * 0.01
             self.home_amsl_m = (msg.alt - msg.relative_alt) * 1e-3
         elif mtype == "SYS_STATUS":

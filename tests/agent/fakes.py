@@ -22,6 +22,7 @@ from shiner_uav.clock import FakeClock
 from shiner_uav.core.geodesy import GeoPoint, ned_to_geodetic
 from shiner_uav.link.base import CommandRejected, LinkError, VehicleState, is_arming_text, is_failsafe_text
 from shiner_uav.link.modes import modes_match, normalise_mode
+from shiner_uav.link.plausibility import PositionFilter
 
 UNIX_BASE_S = 1_700_000_000.0
 BOOT_GPS_FIX_S, BOOT_ORIGIN_S, BOOT_PREARM_S, BOOT_EKF_GPS_S = 9.0, 19.0, 22.0, 40.0
@@ -66,6 +67,11 @@ class FakeLink:
         self.heartbeats_lost = False  # HEARTBEATs lost (packet loss) while the other messages still arrive
         self.position_frozen = False
         self.sensor_frozen = False
+        self.sensor_stuck = False  # the value freezes but keeps coming (a stuck sensor)
+        self.glitch_ne_m: tuple[float, float] | None = None  # reported position offset (a GPS glitch)
+        self.glitch_flag = False  # the EKF flags the glitch (EKF_STATUS_REPORT 0x8000)
+        self.position_filter = PositionFilter()  # as both real backends
+        self._plausible: tuple[float, float] | None = None
         self.gps_fix = gps_fix
         self.battery_pct: float | None = 80.0
         self.reject: dict[str, int] = {}  # command name -> MAV_RESULT to refuse with
@@ -184,7 +190,8 @@ class FakeLink:
             self._pos_time = now
         if not self.sensor_frozen:
             self._sensor_time = now
-            self._sensor_value = self.brightness(self.pos[:2])
+            if not self.sensor_stuck:
+                self._sensor_value = self.brightness(self.pos[:2])
         if not self.silent:
             self._heard_time = now
             if not self.heartbeats_lost:
@@ -215,9 +222,13 @@ class FakeLink:
             pos = self.pos
         now = self.clock.now()
         if self.boot_s() >= BOOT_ORIGIN_S:
-            lat, lon, alt = (float(x) for x in ned_to_geodetic(pos[0], pos[1], pos[2], self.ref))
+            off = self.glitch_ne_m or (0.0, 0.0)
+            lat, lon, alt = (float(x) for x in ned_to_geodetic(pos[0] + off[0], pos[1] + off[1], pos[2], self.ref))
         else:
             lat, lon, alt = 0.0, 0.0, -0.02  # what ArduPilot sends before its EKF has an origin
+        if self.position_filter.offer(lat, lon, float(self.vel[0]), float(self.vel[1]), now) or self._plausible is None:
+            self._plausible = (lat, lon)
+        lat, lon = self._plausible
         fix = self._fix()
         text_t, text = self.statustexts[-1] if self.statustexts else (None, "")
         arming = [(t, x) for t, x in self.statustexts if is_arming_text(x)]
@@ -226,14 +237,15 @@ class FakeLink:
         return VehicleState(
             heartbeat_time_s=self._hb_time, autopilot_heard_s=self._heard_time, autopilot=self.autopilot, mode=self.mode, armed=self.armed,
             in_air=self.in_air, gps_fix_type=fix, gps_satellites=12 if fix >= 3 else 0, gps_time_s=now,
-            ekf_flags=self.ekf_flags() if self.report_ekf else None, ekf_time_s=now if self.report_ekf else None,
+            ekf_flags=(self.ekf_flags() | (0x8000 if self.glitch_flag else 0)) if self.report_ekf else None, ekf_time_s=now if self.report_ekf else None,
             prearm_ok=boot >= BOOT_PREARM_S and not self.gps_lost, sys_status_time_s=now,
             statustext=text, statustext_time_s=text_t,
             arming_text=arming[-1][1] if arming else "", arming_text_time_s=arming[-1][0] if arming else None,
             failsafe_text=failsafe[-1][1] if failsafe else "", failsafe_text_time_s=failsafe[-1][0] if failsafe else None,
             system_time_unix_s=UNIX_BASE_S + now if self.system_time and boot >= BOOT_GPS_FIX_S else None,
             system_time_rx_s=now if self.system_time and boot >= BOOT_GPS_FIX_S else None,
-            position_time_s=self._pos_time, lat_deg=lat, lon_deg=lon, alt_amsl_m=alt,
+            position_time_s=self._pos_time, position_jump_since_s=self.position_filter.since_s,
+            position_jump_m=self.position_filter.jump_m, lat_deg=lat, lon_deg=lon, alt_amsl_m=alt,
             relative_alt_m=float(self.home_down_m - pos[2]),
             vn_mps=float(self.vel[0]), ve_mps=float(self.vel[1]), vd_mps=float(self.vel[2]),
             battery_remaining_pct=self.battery_pct, battery_voltage_v=15.0,
