@@ -68,6 +68,8 @@ class FlightPhases(GroundPhases):
         on_ground = phase is Phase.TAKEOFF and v.in_air is not True and not airborne(v)
         armed_lost = (self._armed_seen and not v.armed and not on_ground
                       and phase in (Phase.TAKEOFF, Phase.READY, Phase.SWARMING, Phase.HOLD))
+        if (not mode_ok or armed_lost) and self._rebooted_in_air(t, out):
+            return True
         if not mode_ok or armed_lost:
             what = f"mode {v.mode}" if not mode_ok else "disarmed"
             text = v.failsafe_text if v.failsafe_text_time_s is not None and \
@@ -129,6 +131,21 @@ class FlightPhases(GroundPhases):
             self._enter(Phase.HOLD, now_s, out)
         self._hold.setdefault(key, (kind, now_s))
         self.setpoint = "zero"
+
+    def _rebooted_in_air(self, t: Tick, out: list[Action]) -> bool:
+        """Heard, disarmed in a mode not ours, and its telemetry gone: the autopilot rebooted (it forgets
+        the stream rates the agent asked for; a pilot's take-over keeps them). A reboot quicker than
+        heartbeat_lost_s is never seen as a heartbeat loss. Stop and exit: never arm again in the air."""
+        v = t.vehicle
+        if v.armed or not self._armed_seen or self.phase not in AIR_PHASES:
+            return False
+        if v.position_time_s is not None and t.now_s - v.position_time_s <= self.cfg.timeouts.position_stale_s:
+            return False
+        self._failsafe("autopilot_reboot", "exit", t.now_s, out,
+                       detail=f"disarmed in {v.mode} and no GLOBAL_POSITION_INT: the autopilot rebooted")
+        self._finish(EXIT_HEARTBEAT, f"the autopilot came back disarmed in {v.mode} with its telemetry gone "
+                     "(rebooted?)", out)
+        return True
 
     def _follow_autopilot_landing(self, detail: str, now_s: float, out: list[Action]) -> None:
         """The autopilot's own failsafe switched to LAND: send nothing, watch the landing as the agent's

@@ -64,6 +64,7 @@ class FakeLink:
         self.counters: dict[str, int] = {"messages": 0, "bad_packets": 0, "wrong_sysid": 0}
         # fault knobs
         self.silent = False  # no heartbeat (autopilot gone)
+        self.streams_on = True  # the position stream the agent asked for (a rebooted ArduPilot forgets it)
         self.heartbeats_lost = False  # HEARTBEATs lost (packet loss) while the other messages still arrive
         self.position_frozen = False
         self.sensor_frozen = False
@@ -135,6 +136,7 @@ class FakeLink:
         self.silent = False
         self._reboot_at_s = None
         self.armed, self.in_air = False, False
+        self.streams_on = self.autopilot == "px4"  # ArduPilot forgets the stream rates (PX4 streams by default)
         self.mode = "HOLD" if self.autopilot == "px4" else "STABILIZE"
         self.takeoff_target_down = None
         self.pos[2] = self.home_down_m
@@ -186,9 +188,9 @@ class FakeLink:
                 self.statustext("Disarming motors: auto disarm")
         if not self.armed or self.in_air:
             self.armed_on_ground_s = None
-        if not self.position_frozen:
+        if not self.position_frozen and self.streams_on and not self.silent:
             self._pos_time = now
-        if not self.sensor_frozen:
+        if not self.sensor_frozen and not self.silent:
             self._sensor_time = now
             if not self.sensor_stuck:
                 self._sensor_value = self.brightness(self.pos[:2])
@@ -208,6 +210,7 @@ class FakeLink:
 
     async def request_streams(self, rate_hz: float, status_rate_hz: float | None = None) -> None:
         self.commands.append(("request_streams", rate_hz))
+        self.streams_on = True
         self.stream_requests.append((self.clock.now(), rate_hz, status_rate_hz or rate_hz))
 
     def state(self) -> VehicleState:

@@ -175,6 +175,25 @@ def test_autopilot_reboot_mid_flight_ends_with_a_reason_not_a_pilot(harness):
     run_async(main())
 
 
+def test_an_autopilot_reboot_quicker_than_heartbeat_lost_s_is_noticed_and_never_rearmed(harness):
+    """Silent for 2 s only (< heartbeat_lost_s): the HEARTBEAT comes back before the agent misses it,
+    disarmed in STABILIZE, with none of the streams the agent asked for. A reboot, not a pilot."""
+    async def main():
+        h = harness()
+        h.add(1, steps=50)
+        await h.run_until(lambda: len(h.of(1, "step")) >= 2, 60)
+        link = h.links[1]
+        link.reboot(silent_s=2.0)
+        codes = await h.run_until_done(30)
+        assert codes == {1: EXIT_HEARTBEAT}
+        kinds = [f["kind"] for f in h.of(1, "failsafe")]
+        assert "autopilot_reboot" in kinds and "pilot_mode_change" not in kinds and "heartbeat_lost" not in kinds
+        assert "rebooted" in h.of(1, "exit")[0]["reason"]
+        assert [c[0] for c in link.commands].count("arm") == 1
+
+    run_async(main())
+
+
 def test_autopilot_reboot_while_arming_starts_over_and_flies(harness):
     async def main():
         h = harness()
