@@ -328,6 +328,30 @@ def test_sigkill_mid_flight_vehicle_brakes_on_its_own_timeout(procs, tmp_path, b
         assert r["mode"] == hover_mode and -float(r["down_m"]) > 2.0
 
 
+@pytest.mark.parametrize("backend,autopilot", MATRIX or [("pymavlink", "ardupilot")])
+def test_gps_loss_on_the_strict_mock_holds_then_lands(procs, tmp_path, backend, autopilot):
+    """The mock's GPS loss as a real autopilot reports it (fix 1, 0 satellites, the EKF's absolute
+    position gone, GLOBAL_POSITION_INT still coming, frozen; ArduCopter's EKF failsafe lands it ~6 s
+    later, PX4 lands at once from Offboard): the agent holds, then the vehicle lands, exit 4."""
+    port = free_ports(1, 17500, 17700)
+    faults = tmp_path / "faults.toml"
+    faults.write_text("[vehicle.1]\ngps_loss = [[12.0, 200.0]]\n")
+    procs.mock(port, tmp_path, extra=("--autopilot", autopilot, "--faults", str(faults)))
+    cfg = _config(tmp_path)
+    agent = procs.agent(1, port, cfg, f"it-{uuid.uuid4().hex[:8]}", tmp_path / "rec", "--steps", "200",
+                        "--backend", backend)
+    code = agent.wait(90)
+    assert code == 4, (agent.phases(), agent.of("failsafe"), agent.of("exit"))
+    held = [f for f in agent.of("failsafe") if f["action"] == "hold"]
+    assert held and held[0]["kind"] in ("gps_lost", "position_stale")
+    assert [f for f in agent.of("failsafe") if f["action"] == "land"]
+    assert agent.phases()[-2:] == ["landing", "done"] and "swarming" in agent.phases()
+    events = [e["event"] for e in _events(tmp_path / "events.jsonl")]
+    assert "ekf_gps_lost" in events and [e for e in events if e in ("arm", "disarm")][-1] == "disarm"
+    mode_changes = [e for e in _events(tmp_path / "events.jsonl") if e["event"] == "mode_change"]
+    assert mode_changes[-1]["mode"] == "LAND"
+
+
 def test_px4_flight_with_the_mavsdk_backend(procs, tmp_path):
     port = free_ports(1, 17700, 17900)
     swarm = f"it-{uuid.uuid4().hex[:8]}"
