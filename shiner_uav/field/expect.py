@@ -9,6 +9,8 @@ and autopilot events the faults explain.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -205,9 +207,14 @@ def _fault_hit(e: p.ExpectFaultHit, ev: Evidence) -> tuple[bool, str]:
     if not times:
         return False, f"{e.kind} began but {_vehicle(e.sysid)} never stepped"
     at = event_unix_s(starts[0])
-    ok = min(times) <= at <= max(times) + ev.dt_s
-    return ok, (f"{e.kind} began {at - min(times):+.1f} s after the first step of {_vehicle(e.sysid)}"
-                + ("" if ok else " (outside its swarming: the fault missed the flight)"))
+    ends = [event_unix_s(x) for x in ev.events("fault_end", e.sysid) if x.get("kind") == e.kind]
+    end = min([t for t in ends if t >= at], default=math.inf)
+    # the window overlaps the swarming: it began during it, or before it and was still on
+    ok = at <= max(times) + ev.dt_s and end >= min(times)
+    when = (f"{at - min(times):+.1f} s after the first step of {_vehicle(e.sysid)}" if at >= min(times) else
+            f"{min(times) - at:.1f} s before the first step of {_vehicle(e.sysid)}, "
+            + ("and was still on" if end >= min(times) else "and was over by then"))
+    return ok, f"{e.kind} began {when}" + ("" if ok else " (outside its swarming: the fault missed the flight)")
 
 
 _JUDGES: dict[type, Any] = {

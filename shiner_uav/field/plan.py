@@ -177,7 +177,8 @@ class ExpectUsesNeighbours(_Expect, tag="uses_neighbours"):
 
 
 class ExpectFaultHit(_Expect, tag="fault_hit"):
-    """The mock's fault window of `kind` (fault_start event) began on `sysid` while it was swarming."""
+    """The mock's fault window of `kind` (fault_start / fault_end events) on `sysid` overlapped its swarming:
+    it began while the vehicle swarmed, or before and was still on when it swarmed."""
 
     kind: str
 

@@ -136,6 +136,18 @@ def test_expectations_are_met_or_not_with_a_reason(tmp_path: Path) -> None:
     assert "never started the gps_loss fault" in got[18][1]
 
 
+def test_a_fault_hits_the_flight_when_its_window_overlaps_the_swarming(tmp_path: Path) -> None:
+    state, _, _ = run(tmp_path, n=2)
+    state.mock_line(json.dumps({"unix_s": U0 + 1.0, "sysid": 1, "event": "fault_start", "kind": "sensor_stuck"}))
+    state.mock_line(json.dumps({"unix_s": U0 + 2.0, "sysid": 2, "event": "fault_start", "kind": "sensor_stuck"}))
+    state.mock_line(json.dumps({"unix_s": U0 + 3.0, "sysid": 2, "event": "fault_end", "kind": "sensor_stuck"}))
+    got = judge([p.ExpectFaultHit(sysid=1, kind="sensor_stuck"), p.ExpectFaultHit(sysid=2, kind="sensor_stuck")],
+                evidence(state))
+    (_, ok1, why1), (_, ok2, why2) = got
+    assert ok1 and "before the first step of vehicle 1, and was still on" in why1  # still on: it hit
+    assert not ok2 and "was over by then" in why2 and "missed the flight" in why2
+
+
 def test_neighbours_come_back_after_the_router_restart_or_not(tmp_path: Path) -> None:
     state, _, _ = run(tmp_path, steps=10, neighbours=0)
     for i in (1, 2):
