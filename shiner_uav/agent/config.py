@@ -224,11 +224,13 @@ class FenceConfig(_Config):
 
 
 class BusConfig(_Config):
-    """Neighbour exchange: publish rate, staleness limit, Zenoh configuration file."""
+    """Neighbour exchange: publish rate, staleness limit, Zenoh configuration file; `insecure`:
+    unsigned messages without a keyring (quick local runs only; the same as --insecure)."""
 
     publish_rate_hz: float = 5.0
     staleness_s: float = 2.0
     zenoh_config: str = ""  # empty: configs/zenoh/peer.json5
+    insecure: bool = False
 
     def __post_init__(self) -> None:
         require_positive(self, "publish_rate_hz", "staleness_s")

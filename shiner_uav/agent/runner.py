@@ -5,16 +5,21 @@ advances the lifecycle, executes its actions (link commands as tasks, rule steps
 re-sends the current setpoint (so GUID_TIMEOUT / COM_OF_LOSS_T never fire while
 healthy; nothing is sent while the lifecycle says "none") and publishes its own state
 on the bus at publish_rate_hz (and right before each step, so a swarm stepping together
-uses each other's positions at the step time).
+uses each other's positions at the step time). Its states and its neighbour table carry
+the frame id of its reference point (`wire.frame_id_of`): a neighbour flying around another
+reference point is refused rather than mixed in.
 
 Time: staleness and steps run on the monotonic clock; bus stamps use the swarm time (the
 companion's unix clock corrected to the autopilot's GPS time, clocks.py). The operator's
-commands come in through `operator_command`, which returns what to acknowledge.
+commands come in over the bus (operator_bus.py: ``cmd/*`` in, acks and a 1 Hz status out)
+through `operator_command`, which returns what to acknowledge. Faults on the receive path
+(`--fault-bus-rx-loss`) belong to the bus (`open_bus(rx_loss=...)`), not to the runner.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import math
 import time
@@ -23,8 +28,10 @@ from typing import Any, Callable
 import numpy as np
 
 from shiner_uav.agent.clocks import ClockOffset
+from shiner_uav.agent.operator_bus import OperatorBus
 from shiner_uav.agent.config import AgentConfig
 from shiner_uav.agent.controller import BrightnessMap, Fence, layer_vertical_mps, own_ned_m, step_setpoint
+from shiner_uav.agent.link_commands import execute
 from shiner_uav.agent.lifecycle import Command, Exit, Lifecycle, Log, Phase, Step, Tick
 from shiner_uav.agent.readiness import ReadyTimes
 from shiner_uav.agent.record import FlightRecorder, step_entry
@@ -32,12 +39,12 @@ from shiner_uav.agent.status import OperatorAck, status_snapshot
 from shiner_uav.agent.sensor import LocalSensor
 from shiner_uav.bus.base import Bus, BusError
 from shiner_uav.bus.neighbours import NeighbourTable
-from shiner_uav.bus.wire import WIRE_VERSION, FlightState, StateMessage, encode_state, sysid_from_key
+from shiner_uav.bus.wire import WIRE_VERSION, FlightState, StateMessage, encode_state, frame_id_of, sysid_from_key
 from shiner_uav.clock import Clock
 from shiner_uav.core.geodesy import GeoPoint
 from shiner_uav.core.randomness import agent_rng
 from shiner_uav.core.rule import draw_noise
-from shiner_uav.link.base import LinkError, VehicleLink, VehicleState
+from shiner_uav.link.base import VehicleLink, VehicleState
 
 Emit = Callable[[dict[str, Any]], None]
 _READY_STATES = frozenset({FlightState.READY, FlightState.SWARMING})
@@ -45,7 +52,11 @@ _CLOCK_OFFSET_LOG_S = 1.0  # a companion clock further off GPS time than this is
 
 
 class AgentRunner:
-    """One agent's control loop; `await run()` returns the exit status."""
+    """One agent's control loop; `await run()` returns the exit status.
+
+    `swarm`: the swarm name of the operator's keys (default: the bus's own); with
+    `require_authenticated` the bus must be a signed one (SecureBus) and only verified
+    commands are obeyed (operator_bus.py)."""
 
     def __init__(
         self,
@@ -65,7 +76,8 @@ class AgentRunner:
         unix_time: Callable[[], float] = time.time,
         local_sensor: LocalSensor | None = None,
         go_now: bool = False,
-        rx_loss: float = 0.0,
+        swarm: str | None = None,
+        require_authenticated: bool = False,
     ) -> None:
         self.cfg = cfg
         self.sysid = sysid
@@ -90,17 +102,17 @@ class AgentRunner:
         self.clock_offset = ClockOffset()
         self._offset_logged = False
         self._statustext_s: float | None = None
-        if not 0.0 <= rx_loss <= 1.0:
-            raise ValueError(f"rx_loss must be within [0, 1], got {rx_loss}")
-        self.rx_loss = rx_loss
-        self._rx_rng = np.random.default_rng([seed, sysid, 0x5EED])  # never the rule's noise stream
+        self._frame_ref: GeoPoint | None = None
+        self.frame_id = 0
+        self.started_s = clock.now()
+        self.last_failsafe: tuple[str, float | None] = ("", None)
         self.ready_times = ReadyTimes(sysid)
         self._published_state: FlightState | None = None
         self.steps = steps
         self.resend_period_s = 1.0 / cfg.setpoint.resend_hz
         self.publish_period_s = 1.0 / cfg.bus.publish_rate_hz
         self.counters: dict[str, int] = {"setpoints": 0, "published": 0, "publish_errors": 0, "steps": 0,
-                                         "deadline_misses": 0, "rx_dropped": 0}
+                                         "deadline_misses": 0}
         self.rule_v_ne = np.zeros(2)
         self.last_sent: tuple[float, float, float] | None = None
         self._seq = 0
@@ -110,14 +122,14 @@ class AgentRunner:
         self._signals: list[str] = []
         self._had_neighbours: bool | None = None
         self._exit: Exit | None = None
+        self._sync_frame()
         bus.subscribe(self._on_payload)
+        self.operator_bus = OperatorBus(self, swarm or bus.swarm, require_authenticated=require_authenticated)  # type: ignore[attr-defined]
 
     # ------------------------------------------------------------------ inputs
 
     def _on_payload(self, key: str, payload: bytes) -> None:
-        if self.rx_loss > 0.0 and self._rx_rng.random() < self.rx_loss:  # --fault-bus-rx-loss
-            self.counters["rx_dropped"] += 1
-            return
+        self._sync_frame()
         now = self.clock.now()
         if self.table.offer(key, payload, now, self.swarm_unix()):
             sysid = sysid_from_key(key)
@@ -129,6 +141,14 @@ class AgentRunner:
     def ref(self) -> GeoPoint | None:
         """The swarm frame's reference point (config, the operator's go, or own home)."""
         return self.lifecycle.reference
+
+    def _sync_frame(self) -> None:
+        """The frame id of the current reference point (0 while there is none) on the table."""
+        ref = self.ref
+        if ref is not self._frame_ref:
+            self._frame_ref = ref
+            self.frame_id = 0 if ref is None else frame_id_of(ref.lat_deg, ref.lon_deg, ref.alt_m)
+            self.table.frame_id = self.frame_id
 
     def swarm_unix(self) -> float:
         """Unix time of the swarm: the companion's clock corrected to the autopilot's GPS time."""
@@ -186,6 +206,7 @@ class AgentRunner:
         return {"event": "stats", "link": dict(getattr(self.link, "counters", {})),
                 "transport": dict(getattr(self.link, "transport_counters", {})),
                 "bus": dict(getattr(self.bus, "counters", {})), "neighbours": dict(self.table.counters),
+                "operator": {**self.operator_bus.counters, **self.operator_bus.endpoint.counters},
                 "agent": dict(self.counters)}
 
     # ------------------------------------------------------------------ the loop
@@ -199,7 +220,8 @@ class AgentRunner:
             self.local_sensor.start()
         try:
             now = self.clock.now()
-            self._next_send_s = self._next_publish_s = now
+            self._next_send_s = self._next_publish_s = self.operator_bus.next_status_s = now
+            self.started_s = now
             await self._handle(self.lifecycle.start(now))
             while self._exit is None:
                 await self._tick()
@@ -216,7 +238,7 @@ class AgentRunner:
         wake = now + self.resend_period_s
         if self.lifecycle.setpoint != "none":
             wake = min(wake, self._next_send_s)
-        wake = min(wake, self._next_publish_s)
+        wake = min(wake, self._next_publish_s, self.operator_bus.next_status_s)
         step_at = self.lifecycle.next_wake_s(now)
         if step_at is not None:
             wake = min(wake, step_at)
@@ -235,11 +257,16 @@ class AgentRunner:
         await self._handle(actions)
         if self._exit is not None:
             return
+        self._sync_frame()
         now = self.clock.now()
-        if now >= self._next_publish_s - 1e-9 or self.lifecycle.flight_state is not self._published_state:
-            # on schedule, and at once when the flight state changes (READY must be heard soon)
+        self.operator_bus.tick(now)
+        due = now >= self._next_publish_s - 1e-9
+        if due or self.lifecycle.flight_state is not self._published_state:
+            # on schedule, and at once when the flight state changes (READY must be heard soon); an
+            # unscheduled one never moves the schedule (nor does one with nothing to publish yet)
             self._publish(self.vehicle_state())
-            self._next_publish_s = _next_slot(self._next_publish_s, self.publish_period_s, now)
+            if due:
+                self._next_publish_s = _next_slot(self._next_publish_s, self.publish_period_s, now)
         if self.lifecycle.setpoint != "none" and now >= self._next_send_s - 1e-9:
             self._send_setpoint(now)
 
@@ -261,37 +288,14 @@ class AgentRunner:
             self.rule_v_ne = np.zeros(2)
 
     def _log(self, fields: dict[str, Any]) -> None:
+        if fields.get("event") == "failsafe":
+            self.last_failsafe = (str(fields.get("kind", "")), self.clock.now())
         self.emit(fields)
         if self.recorder is not None:
             self.recorder.event({"t_s": self.clock.now(), **fields})
 
     async def _run_command(self, cmd: Command) -> None:
-        error: str | None = None
-        try:
-            rates = (self.cfg.telemetry.stream_rate_hz, self.cfg.telemetry.status_rate_hz)
-            if cmd.name == "connect":
-                await self.link.open()
-                await self.link.wait_heartbeat(self.cfg.timeouts.connect_s)
-                await self.link.request_streams(*rates)
-            elif cmd.name in ("reconnect", "request_streams"):
-                await self.link.request_streams(*rates)
-            elif cmd.name == "take_control":
-                await self.link.take_control()
-            elif cmd.name == "arm":
-                await self.link.arm()
-            elif cmd.name == "disarm":
-                await self.link.disarm()
-            elif cmd.name == "takeoff":
-                await self.link.takeoff(float(cmd.arg))  # type: ignore[arg-type]
-            elif cmd.name == "set_mode":
-                await self.link.set_mode(str(cmd.arg))
-            else:  # pragma: no cover - the lifecycle only emits the names above
-                error = f"unknown command {cmd.name}"
-        except asyncio.CancelledError:
-            raise
-        except Exception as exc:  # noqa: BLE001 - any failure is a failed command, never a stuck lifecycle
-            text = str(exc).splitlines()[0] if str(exc) else ""
-            error = text if isinstance(exc, LinkError) else f"{type(exc).__name__}: {text}".rstrip(": ")
+        error = await execute(self.link, self.cfg, cmd)
         if self._exit is None:
             await self._handle(self.lifecycle.command_done(cmd.id, error, self.clock.now(), self.vehicle_state()))
 
@@ -329,8 +333,10 @@ class AgentRunner:
         if own is None:
             return
         sensor = state.sensor_value if state.sensor_value is not None and math.isfinite(state.sensor_value) else None
+        self._sync_frame()
         msg = StateMessage(WIRE_VERSION, self.sysid, self._seq, self.swarm_unix(), own[0], own[1], own[2],
-                           state.vn_mps, state.ve_mps, state.vd_mps, sensor, self.lifecycle.flight_state)
+                           state.vn_mps, state.ve_mps, state.vd_mps, sensor, self.lifecycle.flight_state,
+                           self.frame_id)
         try:
             self.bus.publish(encode_state(msg))
             self.ready_times.note(self.sysid, msg.flight_state in _READY_STATES, self.clock.now())
@@ -384,20 +390,14 @@ class AgentRunner:
         for task in list(self._tasks):
             task.cancel()
         for task in list(self._tasks):
-            try:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
                 await task
-            except (asyncio.CancelledError, Exception):
-                pass
         if self.local_sensor is not None:
             await self.local_sensor.stop()
-        try:
+        with contextlib.suppress(Exception):  # closing must never hide the exit status
             await self.link.close()
-        except Exception:  # closing must never hide the exit status
-            pass
-        try:
+        with contextlib.suppress(Exception):
             self.bus.close()
-        except Exception:
-            pass
         if self.recorder is not None:
             self.recorder.close()
 

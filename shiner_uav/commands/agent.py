@@ -29,6 +29,10 @@ hard limits (before taking control): hard_limits.max_distance_m from the referen
 sysid's layer under hard_limits.ceiling_m, inside the fence. No reference point configured: the
 operator's go brings one; with --go now the vehicle's own home is used (and logged).
 SIGINT/SIGTERM: the end action (land by default), then exit; a second signal exits at once.
+bus security: --keyring DIR (signed and verified; commands only from the operator key) or
+--insecure / [bus] insecure = true (unsigned, logged loudly); with neither the agent refuses to
+start, except with --go now (a bench run without an operator: unsigned, logged loudly). Operator commands (shiner-uav swarm go|hold|resume|land|rtl) are acknowledged on
+shiner/<swarm>/ack/<sysid>; a status goes out at 1 Hz on shiner/<swarm>/status/<sysid>.
 
 exit status: 0 end action completed (landed and disarmed) or stopped on the ground, 1 could not
 connect / get healthy / take control / arm / land, 2 bad flag or config, 3 a pilot took over,
@@ -46,7 +50,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--connect", required=True,
                    help="MAVLink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/ttyX,BAUD")
     p.add_argument("--config", default=None, help="agent TOML (default: configs/agent.toml)")
-    p.add_argument("--swarm", default="shiner", help="swarm name: Zenoh key shiner/<swarm>/state/<sysid>")
+    from shiner_uav.commands.bus_security import add_bus_flags
+
+    add_bus_flags(p, "this drone's keyring bundle (shiner-uav keys export --sysid N): its own secret key and the "
+                     "roster; every state, status and ack is signed, only verified states and operator commands "
+                     "are used")
     p.add_argument("--go", choices=("operator", "now"), default="operator",
                    help="when to take off: 'operator' (default) waits healthy on the ground for the operator's go; "
                         "'now' takes off as soon as the vehicle is healthy (tests, a single bench vehicle)")
@@ -86,14 +94,9 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
     if args.wait_swarm < 1:
         raise UsageError(f"--wait-swarm must be >= 1, got {args.wait_swarm}")
-    from shiner_uav.bus.wire import validate_swarm
     from shiner_uav.link.base import LinkError
     from shiner_uav.link.connstr import parse_connection
 
-    try:
-        validate_swarm(args.swarm)
-    except ValueError as exc:
-        raise UsageError(f"--swarm: {exc}") from None
     try:
         parse_connection(args.connect)
     except LinkError as exc:
@@ -149,6 +152,8 @@ class LogEmitter:
             return f"{head} {e['phase']}: waiting for {', '.join(e['for'])}{says}"
         if kind == "autopilot":
             return f"{head} autopilot says: {e['text']}"
+        if kind == "security":
+            return f"{head} {'' if e['secure'] else 'WARNING: '}{e['message']}"
         if kind == "operator":
             verdict = "accepted" if e["accepted"] else "refused"
             return f"{head} operator {e['kind']} {verdict} in {e['phase']}: {e['detail']}"
@@ -175,7 +180,10 @@ def run(args: argparse.Namespace) -> int:
     _limit_malloc_arenas()
     from shiner_uav.agent.config import load_agent_config
 
+    from shiner_uav.commands.bus_security import resolve_bus
+
     cfg = load_agent_config(args.config or (config_dir() / DEFAULT_CONFIG))
+    args.bus_choice = resolve_bus(args, args.sysid, config_insecure=cfg.bus.insecure, bench=args.go == "now")
     args.signing_key_bytes = _signing_key(args, cfg)
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
                         format=f"agent {args.sysid} %(levelname)s %(name)s: %(message)s")
@@ -227,8 +235,13 @@ async def _main(args: argparse.Namespace, cfg: Any) -> int:
     except ImportError as exc:
         raise UsageError(f"--backend {args.backend}: not available ({exc})") from None
     zenoh_cfg = args.zenoh_config or (cfg.bus.zenoh_config or None)
+    choice = args.bus_choice
+    emit = LogEmitter(args.sysid, args.log_format)
+    emit({"event": "security", "secure": choice.secure, "message": choice.description})
     try:
-        bus = open_bus("zenoh", args.swarm, args.sysid, config_path=zenoh_cfg)
+        # the rx-loss fault lives in the bus: every received payload (states, commands) may be lost
+        bus = open_bus("zenoh", choice.swarm, args.sysid, config_path=zenoh_cfg, security=choice.security,
+                       rx_loss=args.fault_bus_rx_loss, seed=args.seed * 256 + args.sysid)
     except BusError as exc:
         raise ConfigError(f"zenoh: {exc}") from None
     local = LocalSensor(s, clock) if s.source in ("file", "command") else None
@@ -236,9 +249,8 @@ async def _main(args: argparse.Namespace, cfg: Any) -> int:
     unix_time = (lambda: time.time() + offset_s) if offset_s else time.time
     runner = AgentRunner(cfg, args.sysid, link, bus, clock, seed=args.seed, steps=args.steps,
                          duration_s=args.duration, no_arm=args.no_arm, wait_swarm=args.wait_swarm,
-                         emit=LogEmitter(args.sysid, args.log_format), recorder=recorder,
-                         local_sensor=local, go_now=args.go == "now", unix_time=unix_time,
-                         rx_loss=args.fault_bus_rx_loss)
+                         emit=emit, recorder=recorder, local_sensor=local, go_now=args.go == "now",
+                         unix_time=unix_time, swarm=choice.swarm, require_authenticated=choice.secure)
     # everything long-lived exists now: keep it out of the collector's sweeps (fewer, shorter
     # pauses in the 10 Hz loop)
     gc.collect()

@@ -52,14 +52,14 @@ class Harness:
             rx_loss: float = 0.0, **link_kw: Any) -> AgentRunner:
         cfg = cfg or self.cfg
         link = FakeLink(self.clock, cfg.reference or REFERENCE, start_ned=start_ned, **link_kw)
-        bus = MemoryBus(self.network, swarm, sysid)
+        bus = MemoryBus(self.network, swarm, sysid, rx_loss=rx_loss, seed=seed * 256 + sysid)  # the bus drops
         events: list[dict] = []
         if no_arm is None:
             no_arm = bool(link_kw.get("armed", False))
         runner = AgentRunner(cfg, sysid, link, bus, self.clock, seed=seed, steps=steps, duration_s=duration_s,
                              emit=lambda e, ev=events: ev.append({"t": self.clock.now(), **e}),
                              unix_time=unix_of(self.clock, unix_offset_s), recorder=recorder, no_arm=no_arm,
-                             wait_swarm=wait_swarm, go_now=go_now, rx_loss=rx_loss)
+                             wait_swarm=wait_swarm, go_now=go_now)
         self.links[sysid], self.runners[sysid], self.events[sysid] = link, runner, events
         return runner
 

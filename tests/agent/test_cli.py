@@ -9,7 +9,7 @@ import pytest
 
 from shiner_uav.config import config_dir
 
-BASE = ["--sysid", "3", "--connect", "udpout:127.0.0.1:17990", "--steps", "3"]
+BASE = ["--sysid", "3", "--connect", "udpout:127.0.0.1:17990", "--steps", "3", "--insecure"]
 
 
 def _agent(*args: str) -> subprocess.CompletedProcess:
@@ -74,6 +74,8 @@ def test_systemd_unit_template_runs_the_agent_per_sysid():
     end = next(i for i, line in enumerate(lines) if not line.rstrip().endswith("\\"))
     exec_start = " ".join(line.rstrip(" \\").strip() for line in lines[:end + 1])
     assert exec_start.endswith("$SHINER_EXTRA --go operator") and "--go now" not in exec_start
+    # and on a signed bus: without its keyring bundle it refuses to start (never unsigned by accident)
+    assert "--keyring ${SHINER_KEYRING}" in exec_start and "--insecure" not in exec_start
 
 
 def test_help_documents_every_exit_status_and_hides_the_fault_flags():

@@ -57,8 +57,9 @@ def test_unix_clock_stepping_back_mid_flight_changes_nothing_in_the_step_schedul
 
 
 def test_bus_receive_loss_fault_drops_payloads_seeded(harness):
-    # --fault-bus-rx-loss: every payload dropped means no neighbour at all (and the wait-swarm
-    # timeout starts them alone); half of them is seeded, so two runs drop the same ones
+    # --fault-bus-rx-loss (applied by the bus, open_bus(rx_loss=...)): every payload dropped means
+    # no neighbour at all (and the wait-swarm timeout starts them alone); half of them is seeded,
+    # so two runs drop the same ones
     async def deaf():
         from .conftest import base_config
 
@@ -71,9 +72,9 @@ def test_bus_receive_loss_fault_drops_payloads_seeded(harness):
     h = run_async(deaf())
     for i in (1, 2):
         assert all(s["neighbours"] == 0 for s in h.of(i, "step"))
-        assert h.runners[i].counters["rx_dropped"] > 0 and h.runners[i].table.counters["accepted"] == 0
+        assert h.runners[i].bus.counters["rx_dropped"] > 0 and h.runners[i].table.counters["accepted"] == 0
     halves = [_two(harness, 0.0, rx_loss=0.5) for _ in range(2)]
-    dropped = [[r.runners[i].counters["rx_dropped"] for i in (1, 2)] for r in halves]
+    dropped = [[r.runners[i].bus.counters["rx_dropped"] for i in (1, 2)] for r in halves]
     accepted = [[r.runners[i].table.counters["accepted"] for i in (1, 2)] for r in halves]
     assert dropped[0] == dropped[1] and accepted[0] == accepted[1]
     assert all(d > 0 for d in dropped[0]) and all(a > 0 for a in accepted[0])

@@ -83,6 +83,8 @@ class Procs:
                 "--swarm", swarm, "--seed", "3", "--record", str(record), "--log-format", "json", *extra]
         if "--go" not in extra:
             args += ["--go", "now"]
+        if "--keyring" not in extra and "--insecure" not in extra:
+            args += ["--insecure"]  # an operated flight must choose; these are local test runs
         proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.procs.append(proc)
         return Agent(proc)
