@@ -76,9 +76,10 @@ def open_keyring(path: str) -> Any:
 
 
 def resolve_bus(args: argparse.Namespace, identity: int | str, *, config_insecure: bool = False,
-                bench: bool = False) -> BusChoice:
+                bench: bool = False, security_of: Any = None) -> BusChoice:
     """The BusChoice for `identity` (a sysid, or "operator"); UsageError naming the problem.
     `bench`: a run without an operator (agent --go now), insecure unless a keyring is given.
+    `security_of(keyring)`: how to build the BusSecurity (default `keyring.bus_security(identity)`).
 
     A drone's keyring must hold that sysid's secret (its own bundle, or the full keyring on a
     bench); the operator's must hold the operator key (the full keyring or a ground bundle)."""
@@ -102,7 +103,7 @@ def resolve_bus(args: argparse.Namespace, identity: int | str, *, config_insecur
         raise UsageError(f"--keyring {ring.path} is a ground station's bundle: a drone needs its own "
                          "(shiner-uav keys export --sysid N)")
     try:
-        security = ring.bus_security(identity)
+        security = security_of(ring) if security_of is not None else ring.bus_security(identity)
         roster = security.roster
     except KeyringError as exc:
         raise UsageError(f"--keyring: {exc}") from None
