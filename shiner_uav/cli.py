@@ -9,7 +9,7 @@ from typing import NoReturn, Sequence
 
 from shiner_uav.config import ConfigError, UsageError
 
-COMMANDS = ["sim", "theory", "bench", "agent", "field", "keys", "swarm"]  # each command module adds its name here
+COMMANDS = ["sim", "theory", "bench", "agent", "field", "keys", "swarm", "preflight"]  # each command module adds its name here
 
 
 class OneLineParser(argparse.ArgumentParser):

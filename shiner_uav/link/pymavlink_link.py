@@ -134,6 +134,7 @@ class PymavlinkLink(StreamRequests, LinkResources):
         self.missing_streams: list[str] = []
         self.streams_requested_s: float | None = None
         self.home_amsl_m: float | None = None
+        self.taps: list[Callable[[Any], None]] = []  # see every decoded message, any sender (probe.py)
 
     # ---------------------------------------------------------------- state
     def _reset_state(self) -> None:
@@ -250,6 +251,8 @@ class PymavlinkLink(StreamRequests, LinkResources):
         self.counters["messages"] += 1
         if self._tlog is not None:
             self._log_packet(msg.get_msgbuf())
+        for tap in self.taps:
+            tap(msg)
         src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
         if src_sys != self.sysid:
             self.counters["wrong_sysid"] += 1
