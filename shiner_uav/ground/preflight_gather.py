@@ -93,7 +93,7 @@ async def gather(sysid: int, connect: str, cfg: Any, *, reference: Any = None, s
     try:
         await link.open()
         try:
-            await link.wait_heartbeat(HEARTBEAT_TIMEOUT_S)
+            await link.wait_heartbeat(min(HEARTBEAT_TIMEOUT_S, wait_s))
         except LinkError as exc:
             facts.connect_error = str(exc).split(" on ")[0] if " within " in str(exc) else str(exc)
             facts.other_autopilots = dict(log.other_autopilots)

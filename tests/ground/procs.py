@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import math
 import random
-import shutil
 import socket
 import subprocess
 import sys
@@ -16,18 +15,22 @@ from pathlib import Path
 
 import pytest
 
-MOCK = shutil.which("mock-vehicle") or str(Path(sys.executable).with_name("mock-vehicle"))
+MOCK = [sys.executable, "-m", "mock_vehicle"]  # the mock importable here (PYTHONPATH reaches the children too)
 CLI = [sys.executable, "-m", "shiner_uav.cli"]
 ORIGIN = (47.397742, 8.545594, 488.0)
 ORIGIN_TEXT = ",".join(map(str, ORIGIN))
 
 
-def mock_boot_params() -> list[str]:
-    """`--param MOCK_BOOT_SCALE=0.05` where the installed mock has a boot timeline (a 2 s boot)."""
+def mock_is_strict() -> bool:
+    """The strict mock (a realistic cold boot with MOCK_BOOT_SCALE, a default sensor field, the EKF report)."""
     from mock_vehicle import params
 
-    table = getattr(params, "ARDUPILOT", {})
-    return ["--param", "MOCK_BOOT_SCALE=0.05"] if "MOCK_BOOT_SCALE" in table else []
+    return "MOCK_BOOT_SCALE" in getattr(params, "ARDUPILOT", {})
+
+
+def mock_boot_params() -> list[str]:
+    """`--param MOCK_BOOT_SCALE=0.05` where the mock has a boot timeline (a 2 s boot)."""
+    return ["--param", "MOCK_BOOT_SCALE=0.05"] if mock_is_strict() else []
 
 
 def free_udp_block(n: int, lo: int = 18000, hi: int = 19000) -> int:
@@ -111,8 +114,12 @@ class Procs:
         return p
 
     def mock(self, port: int, count: int, *extra: str, layout: list | None = None, tmp: Path | None = None) -> Proc:
-        argv = [MOCK, "--sysid", "1", "--count", str(count), "--mavlink", f"udpin:127.0.0.1:{port}",
-                "--origin", ORIGIN_TEXT, "--quiet", *mock_boot_params(), *extra]
+        return self.mock_at(port, count, "--sysid", "1", "--origin", ORIGIN_TEXT, *mock_boot_params(), *extra,
+                            layout=layout, tmp=tmp)
+
+    def mock_at(self, port: int, count: int, *extra: str, layout: list | None = None, tmp: Path | None = None) -> Proc:
+        """mock-vehicle with exactly these flags (and the port, count, --quiet)."""
+        argv = [*MOCK, "--count", str(count), "--mavlink", f"udpin:127.0.0.1:{port}", "--quiet", *extra]
         if layout is not None:
             assert tmp is not None
             path = tmp / "layout.toml"

@@ -12,9 +12,7 @@ import pytest
 
 from shiner_uav.keys.keyring import Keyring
 
-from .procs import CLI, ORIGIN_TEXT, MOCK, Procs, StateListener, free_udp_block, run_cli
-
-pytestmark = pytest.mark.skipif(not __import__("pathlib").Path(MOCK).exists(), reason="mock-vehicle not installed")
+from .procs import CLI, ORIGIN_TEXT, Procs, StateListener, free_udp_block, run_cli
 
 SYSIDS = (1, 2, 3)
 
