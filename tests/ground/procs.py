@@ -33,7 +33,7 @@ def mock_boot_params() -> list[str]:
     return ["--param", "MOCK_BOOT_SCALE=0.05"] if mock_is_strict() else []
 
 
-def free_udp_block(n: int, lo: int = 18000, hi: int = 19000) -> int:
+def free_udp_block(n: int, lo: int = 18000, hi: int = 18900) -> int:
     """The first port of n consecutive free UDP ports in [lo, hi), from a random start."""
     starts = list(range(lo, hi - n, n))
     random.shuffle(starts)

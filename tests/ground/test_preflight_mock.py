@@ -48,7 +48,6 @@ def _scenarios(tmp):
         "fence_low": (["--sysid", "3", *boot, "--param", "FENCE_ENABLE=1", "--param", "FENCE_ALT_MAX=20"],
                       ["--sysid", "3"]),
         "no_battery_monitor": (["--sysid", "3", *boot, "--param", "BATT_MONITOR=0"], ["--sysid", "3"]),
-        "booting": (["--sysid", "3"], ["--sysid", "3", "--wait", "2", "--measure", "2"]),  # the real 40 s boot
         "signed": (["--sysid", "3", *boot, "--signing-key", str(key)], ["--sysid", "3", "--signing-key", str(key)]),
         "unsigned_vehicle": (["--sysid", "3", *boot], ["--sysid", "3", "--signing-key", str(key)]),
         "near_and_live_sensor": (["--sysid", "3", *boot, "--origin", ORIGIN_TEXT],
@@ -118,15 +117,21 @@ def results(tmp_path_factory):
     twin.start()
     stop_light = threading.Event()
 
-    def flicker() -> None:  # a light sensor on the companion that sees a changing light
+    def flicker() -> None:  # a light sensor on the companion that sees a changing light (written atomically)
         k = 0
+        tmp_light = light.with_name("light.tmp")
         while not stop_light.is_set():
             k += 1
-            light.write_text(f"{1.0 + 0.25 * (k % 4)}\n")
+            tmp_light.write_text(f"{1.0 + 0.25 * (k % 4)}\n")
+            tmp_light.replace(light)
             stop_light.wait(0.15)
 
     threading.Thread(target=flicker, daemon=True).start()
     try:
+        # first, alone (the others' start-up would age it): the realistic 40 s cold boot, checked at once
+        port = free_udp_block(1, 18900, 19000)
+        procs.mock_at(port, 1, "--sysid", "3")
+        booting = _preflight(port, ["--sysid", "3", "--wait", "2", "--measure", "2"])
         base = free_udp_block(len(scenarios))
         ports = {}
         for i, (name, (mock_flags, _)) in enumerate(scenarios.items()):
@@ -134,7 +139,7 @@ def results(tmp_path_factory):
             procs.mock_at(base + i, 1, "--quiet", *mock_flags)
         with ThreadPoolExecutor(max_workers=len(scenarios)) as pool:
             futures = {name: pool.submit(_preflight, ports[name], flags) for name, (_, flags) in scenarios.items()}
-            yield {name: f.result() for name, f in futures.items()}
+            yield {"booting": booting, **{name: f.result() for name, f in futures.items()}}
     finally:
         stop_light.set()
         twin.close()
