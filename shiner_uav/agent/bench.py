@@ -1,11 +1,17 @@
-"""Benchmark one live agent: `python -m shiner_uav.agent.bench [--duration S]`.
+"""Benchmark one live agent: `python -m shiner_uav.agent.bench [--duration S] [--neighbours 10 100] [--secure on off]`.
 
 Runs a real `mock-vehicle` process (telemetry at 10 Hz), a real `shiner-uav agent` process,
-and, in this process, 10 Zenoh neighbours publishing at 5 Hz around the agent. Prints the
+and, in this process, N Zenoh neighbours publishing at 5 Hz around the agent. Prints the
 agent's CPU share of one core while swarming, its peak RSS, step compute time p50/p99,
 setpoint period jitter p99 (from the agent's own tlog send times) and the age of neighbour
 states when a step used them (p50/p99). Targets: < 3 % of a core, < 100 MB, step p99 < 2 ms,
 jitter p99 < 20 ms.
+
+Security: with `--secure on` the agent runs with its keyring bundle (every state, status and
+ack it sends is signed, every neighbour state verified against the roster) and each neighbour
+signs its states with its own key; `off` is the unsigned baseline (--insecure). Each
+(neighbours, security) pair is one run; the CPU share of a signed run is also printed as a
+ratio to the unsigned run with as many neighbours, measured by this same process.
 """
 
 from __future__ import annotations
@@ -44,9 +50,10 @@ def _bench_config(dt_s: float, path: Path) -> None:
 
 
 class Neighbours(threading.Thread):
-    """n Zenoh publishers (sysids 2..n+1) at rate_hz, placed around the origin, drifting slowly."""
+    """n Zenoh publishers (sysids 2..n+1) at rate_hz, placed around the origin, drifting slowly;
+    each signs its states with its own key when `keyring` is given."""
 
-    def __init__(self, swarm: str, n: int, rate_hz: float, zenoh_config: Path | None) -> None:
+    def __init__(self, swarm: str, n: int, rate_hz: float, zenoh_config: Path | None, keyring=None) -> None:
         super().__init__(daemon=True)
         import zenoh
 
@@ -59,10 +66,17 @@ class Neighbours(threading.Thread):
         self.stop = threading.Event()
         rng = np.random.default_rng(0)
         self.pos = rng.uniform(-15.0, 15.0, size=(n, 2))
+        self.signers = {}
+        if keyring is not None:
+            from shiner_uav.bus.security import Signer
+
+            self.signers = {i: Signer(i, keyring.secret_key(i)) for i in range(2, n + 2)}
+        self.keys = {i: f"shiner/{swarm}/state/{i}" for i in range(2, n + 2)}
 
     def run(self) -> None:
-        from shiner_uav.bus.wire import WIRE_VERSION, FlightState, StateMessage, encode_state
+        from shiner_uav.bus.wire import WIRE_VERSION, FlightState, StateMessage, encode_state, frame_id_of
 
+        frame = frame_id_of(*ORIGIN)
         seq = 0
         next_t = time.monotonic()
         while not self.stop.is_set():
@@ -70,8 +84,10 @@ class Neighbours(threading.Thread):
             for k, (sysid, pub) in enumerate(self.pubs):
                 n, e = self.pos[k] + 0.5 * np.sin(seq * 0.05 + k)
                 msg = StateMessage(WIRE_VERSION, sysid, seq, time.time(), float(n), float(e), -20.0,
-                                   0.1, 0.0, 0.0, 5.0, FlightState.SWARMING)
-                pub.put(encode_state(msg))
+                                   0.1, 0.0, 0.0, 5.0, FlightState.SWARMING, frame)
+                body = encode_state(msg)
+                signer = self.signers.get(sysid)
+                pub.put(signer.sign(self.keys[sysid], body) if signer is not None else body)
             next_t += self.period_s
             self.stop.wait(max(0.0, next_t - time.monotonic()))
 
@@ -98,12 +114,18 @@ def _tlog_send_times(path: Path, t0: float, t1: float) -> np.ndarray:
 
 
 def run_bench(duration_s: float = 30.0, dt_s: float = 0.5, port: int = 17900, neighbours: int = 10,
-              neighbour_rate_hz: float = 5.0, zenoh_config: Path | None = None) -> dict[str, float]:
-    """Run the benchmark and return its figures."""
+              neighbour_rate_hz: float = 5.0, zenoh_config: Path | None = None, secure: bool = False) -> dict[str, float]:
+    """Run the benchmark and return its figures (`secure`: a signed bus, see the module docstring)."""
     work = Path(tempfile.mkdtemp(prefix="shiner-agent-bench-"))
     cfg_path = work / "agent.toml"
     _bench_config(dt_s, cfg_path)
-    swarm = f"bench{os.getpid()}"
+    swarm = f"bench{os.getpid()}n{neighbours}{'s' if secure else 'u'}"
+    ring = None
+    if secure:
+        from shiner_uav.keys.keyring import Keyring
+
+        ring = Keyring.create(work / "keys", swarm, list(range(1, neighbours + 2)))
+        bundle = ring.export_bundle(1, work / "drone-1")
     mock = subprocess.Popen(
         [*_exe("mock-vehicle"), "--sysid", "1", "--count", "1", "--mavlink", f"udpin:127.0.0.1:{port}",
          "--origin", ",".join(map(str, ORIGIN)), "--field", "cone"],
@@ -114,16 +136,17 @@ def run_bench(duration_s: float = 30.0, dt_s: float = 0.5, port: int = 17900, ne
         line = mock.stdout.readline() if mock.stdout else ""
         if "ready" not in line:
             raise RuntimeError(f"mock-vehicle did not start: {line!r}")
-        pubs = Neighbours(swarm, neighbours, neighbour_rate_hz, zenoh_config)
+        pubs = Neighbours(swarm, neighbours, neighbour_rate_hz, zenoh_config, keyring=ring)
         pubs.start()
         cmd = [*_exe("shiner-uav"), "agent", "--sysid", "1", "--connect", f"udpout:127.0.0.1:{port}",
                "--config", str(cfg_path), "--swarm", swarm, "--duration", str(duration_s), "--seed", "1",
                "--record", str(work), "--log-format", "json", "--go", "now"]
+        cmd += ["--keyring", str(bundle.path)] if secure else ["--insecure"]
         if zenoh_config is not None:
             cmd += ["--zenoh-config", str(zenoh_config)]
         agent = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         proc = psutil.Process(agent.pid)
-        steps, cpu0, cpu1, t0, t1, peak_rss = [], None, None, None, None, 0
+        steps, cpu0, cpu1, t0, t1, peak_rss, stats = [], None, None, None, None, 0, {}
         assert agent.stdout is not None
         for raw in agent.stdout:
             try:
@@ -152,6 +175,8 @@ def run_bench(duration_s: float = 30.0, dt_s: float = 0.5, port: int = 17900, ne
                 agent.send_signal(signal.SIGINT)
             elif ev.get("event") == "step":
                 steps.append(ev)
+            elif ev.get("event") == "stats":
+                stats = ev
         agent.wait(timeout=30)
         if cpu0 is None or cpu1 is None or t0 is None or t1 is None or not steps:
             raise RuntimeError("the agent never swarmed (see its record in %s)" % work)
@@ -173,6 +198,9 @@ def run_bench(duration_s: float = 30.0, dt_s: float = 0.5, port: int = 17900, ne
             "jitter_p99_ms": float(np.percentile(jitter, 99)) if len(jitter) else float("nan"),
             "neighbour_age_p50_ms": float(np.percentile(ages, 50)) if len(ages) else float("nan"),
             "neighbour_age_p99_ms": float(np.percentile(ages, 99)) if len(ages) else float("nan"),
+            "verified": float(stats.get("bus", {}).get("verified", 0)),
+            "rejected": float(stats.get("bus", {}).get("rejected", 0)),
+            "received": float(stats.get("neighbours", {}).get("accepted", 0)),
         }
     finally:
         for p in (agent, mock):
@@ -187,28 +215,8 @@ def run_bench(duration_s: float = 30.0, dt_s: float = 0.5, port: int = 17900, ne
         shutil.rmtree(work, ignore_errors=True)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m shiner_uav.agent.bench", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--duration", type=float, default=60.0, help="seconds of swarming (default 60)")
-    parser.add_argument("--dt", type=float, default=0.2,
-                        help="rule step period in s (default 0.2: many steps for the percentiles; keep it a "
-                             "multiple of the 0.1 s resend period)")
-    parser.add_argument("--port", type=int, default=17900, help="UDP port of the mock vehicle")
-    parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
-    args = parser.parse_args(argv)
-    load0 = os.getloadavg()[0]
-    figures = run_bench(args.duration, args.dt, args.port)
-    figures["load_start"], figures["load_end"] = load0, os.getloadavg()[0]
-    if args.json:
-        print(json.dumps(figures))
-        return 0
-    print(f"one agent, 10 Hz telemetry, 10 neighbours at 5 Hz, dt {args.dt:g} s, "
-          f"{figures['swarming_s']:.0f} s swarming, {figures['steps']:.0f} steps, "
-          f"{figures['neighbours_per_step']:.1f} neighbours used per step; machine load average "
-          f"{figures['load_start']:.1f} -> {figures['load_end']:.1f} on {os.cpu_count()} cores "
-          f"(other processes' load shows up as step and jitter outliers)")
-    rows = [
+def _rows(figures: dict[str, float]) -> list[tuple[str, str, str, bool]]:
+    return [
         ("CPU share of one core", f"{figures['cpu_pct']:.2f} %", f"< {TARGETS['cpu_pct']:g} %",
          figures["cpu_pct"] < TARGETS["cpu_pct"]),
         ("peak RSS", f"{figures['rss_mb']:.1f} MB", f"< {TARGETS['rss_mb']:g} MB", figures["rss_mb"] < TARGETS["rss_mb"]),
@@ -222,8 +230,51 @@ def main(argv: list[str] | None = None) -> int:
         ("neighbour age used p50", f"{figures['neighbour_age_p50_ms']:.1f} ms", "", True),
         ("neighbour age used p99", f"{figures['neighbour_age_p99_ms']:.1f} ms", "", True),
     ]
-    for name, value, target, ok in rows:
-        print(f"  {name:<24} {value:>12}  {target:<10} {'' if not target else ('ok' if ok else 'MISSED')}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m shiner_uav.agent.bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--duration", type=float, default=60.0, help="seconds of swarming per run (default 60)")
+    parser.add_argument("--dt", type=float, default=0.2,
+                        help="rule step period in s (default 0.2: many steps for the percentiles; keep it a "
+                             "multiple of the 0.1 s resend period)")
+    parser.add_argument("--neighbours", type=int, nargs="+", default=[10], help="neighbour counts (default 10)")
+    parser.add_argument("--secure", choices=("on", "off"), nargs="+", default=["off", "on"],
+                        help="bus security of the runs (default: off, then on)")
+    parser.add_argument("--port", type=int, default=17900, help="UDP port of the mock vehicle")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON (one object per run)")
+    args = parser.parse_args(argv)
+    if any(n < 1 or n > 254 for n in args.neighbours):
+        parser.error("--neighbours must be 1..254")
+    from shiner_uav.bus.bench import machine
+
+    results: dict[tuple[int, str], dict[str, float]] = {}
+    if not args.json:
+        print(f"machine: {machine()}")
+    for n in args.neighbours:
+        for sec in args.secure:
+            load0 = os.getloadavg()[0]
+            figures = run_bench(args.duration, args.dt, args.port, neighbours=n, secure=sec == "on")
+            figures["load_start"], figures["load_end"] = load0, os.getloadavg()[0]
+            results[(n, sec)] = figures
+            if args.json:
+                print(json.dumps({"neighbours": n, "secure": sec == "on", **figures}))
+                continue
+            print(f"one agent, 10 Hz telemetry, {n} neighbours at 5 Hz, bus {'signed' if sec == 'on' else 'unsigned'},"
+                  f" dt {args.dt:g} s, {figures['swarming_s']:.0f} s swarming, {figures['steps']:.0f} steps, "
+                  f"{figures['neighbours_per_step']:.1f} neighbours used per step, {figures['verified']:.0f} "
+                  f"signatures verified; load average {figures['load_start']:.1f} -> {figures['load_end']:.1f} on "
+                  f"{os.cpu_count()} cores (other processes' load shows up as step and jitter outliers)")
+            for name, value, target, ok in _rows(figures):
+                print(f"  {name:<24} {value:>12}  {target:<10} {'' if not target else ('ok' if ok else 'MISSED')}")
+    if not args.json:
+        for n in args.neighbours:
+            off, on = results.get((n, "off")), results.get((n, "on"))
+            if off and on:
+                print(f"{n} neighbours: CPU {on['cpu_pct']:.2f} % signed vs {off['cpu_pct']:.2f} % unsigned "
+                      f"(x{on['cpu_pct'] / off['cpu_pct']:.2f}, +{on['cpu_pct'] - off['cpu_pct']:.2f} points for "
+                      "signing and verification)")
     return 0
 
 

@@ -5,6 +5,8 @@ autopilots report, heard on the bus) -> resume -> land (every vehicle lands, ack
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
 import time
 import uuid
 
@@ -77,6 +79,15 @@ def test_go_hold_resume_land_over_zenoh_every_vehicle_acknowledges_stops_and_lan
         for v in rows.values():
             assert v["phase"] == "swarming" and v["armed"] and v["neighbours"] == 2 and v["state"] == "ok"
             assert v["relative_alt_m"] > 3.0 and v["battery_pct"] is not None and v["gps_fix"] >= 3
+
+        live = subprocess.Popen([*CLI, "swarm", "status", *keys, "--json"], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        time.sleep(4.0)
+        live.send_signal(signal.SIGINT)  # Ctrl-C ends the live table: exit 0
+        out, err = live.communicate(timeout=20)
+        assert live.returncode == 0, err
+        frames = [json.loads(line) for line in out.splitlines() if line.strip()]
+        assert len(frames) >= 2 and all(sorted(v["sysid"] for v in f["vehicles"]) == list(SYSIDS) for f in frames[1:])
 
         moving_until = time.time()
         hold = _swarm("hold", *keys)
