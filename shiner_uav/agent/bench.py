@@ -128,7 +128,7 @@ def run_bench(duration_s: float = 30.0, dt_s: float = 0.5, port: int = 17900, ne
         bundle = ring.export_bundle(1, work / "drone-1")
     mock = subprocess.Popen(
         [*_exe("mock-vehicle"), "--sysid", "1", "--count", "1", "--mavlink", f"udpin:127.0.0.1:{port}",
-         "--origin", ",".join(map(str, ORIGIN)), "--field", "cone"],
+         "--origin", ",".join(map(str, ORIGIN)), "--field", "cone", "--param", "MOCK_BOOT_SCALE=0.05"],  # a 2 s boot
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     agent = None
     pubs = None
