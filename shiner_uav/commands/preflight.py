@@ -131,7 +131,21 @@ def _bus(args: argparse.Namespace) -> tuple[Any, Any, bool]:
         problem = str(exc)
     drones = sum(1 for e in listen.roster.drones.values() if not e.revoked)
     return BusFacts(swarm, True, f"signed: drone-{args.sysid}'s key in {ring.path} matches the roster of swarm {swarm} "
-                    f"({drones} drones + operator)", keyring_problem=problem), listen, has_mav
+                    f"({drones} drones + operator)", keyring_problem=problem,
+                    keyring_warning=_stamp_warning(ring.path)), listen, has_mav
+
+
+def _stamp_warning(path: Any) -> str:
+    """Why the signing stamps could not be persisted in the keyring's state/ ("" if they can)."""
+    import os
+    from pathlib import Path
+
+    state = Path(path) / "state"
+    where = state if state.exists() else Path(path)
+    if os.access(where, os.W_OK):
+        return ""
+    return (f"{where} is not writable by this user: the signing stamp floor cannot be saved, and after a reboot "
+            "with its clock behind, this drone's messages would be refused as replays (make state/ writable)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -46,6 +46,7 @@ class BusFacts:
     secure: bool
     description: str  # the keyring / insecure line
     keyring_problem: str = ""  # why this drone's keys cannot be used ("" if fine)
+    keyring_warning: str = ""  # usable, but something an operator should fix
     others: dict[int, str] = field(default_factory=dict)  # other sysids heard -> "state"/"status"/"state, status"
     own_heard: list[tuple[float | None, float | None]] = field(default_factory=list)  # (lat, lon) of sysid N heard
     rejected: int = 0  # payloads the verifier refused

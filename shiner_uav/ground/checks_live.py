@@ -211,6 +211,8 @@ def bus_security(f: Facts) -> Check:
         return Check("bus_security", FAIL, b.keyring_problem)
     if not b.secure:
         return Check("bus_security", WARN, b.description)
+    if b.keyring_warning:
+        return Check("bus_security", WARN, f"{b.description}; but {b.keyring_warning}")
     return Check("bus_security", PASS, b.description)
 
 

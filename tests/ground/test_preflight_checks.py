@@ -226,6 +226,8 @@ def test_bus_security_neighbours_and_duplicate_sysid():
     assert one(live.bus_security, facts(bus=insecure)) == (WARN, "INSECURE bus (--insecure)")
     too_open = BusFacts("s", True, "", keyring_problem="k/secrets/drone-3.key: secret key readable by group or others")
     assert one(live.bus_security, facts(bus=too_open))[0] == FAIL
+    read_only = BusFacts("s", True, "signed: ...", keyring_warning="k/state is not writable by this user")
+    assert one(live.bus_security, facts(bus=read_only)) == (WARN, "signed: ...; but k/state is not writable by this user")
     assert one(live.neighbours, facts()) == (PASS, "heard sysids 4 (state, status)")
     alone = BusFacts("s", True, "signed", window_s=5.0)
     assert one(live.neighbours, facts(bus=alone))[0] == WARN
