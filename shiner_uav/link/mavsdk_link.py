@@ -35,7 +35,7 @@ from shiner_uav.link.waiters import Waiters
 from shiner_uav.link.base import CommandRejected, LinkError, LinkResources, SensorSpec, VehicleState
 from shiner_uav.link.connstr import Endpoint, mavsdk_url, parse_connection
 from shiner_uav.link.plausibility import PositionFilter
-from shiner_uav.link.telemetry import StreamRequests, apply_health
+from shiner_uav.link.telemetry import StatustextChunks, StreamRequests, apply_health
 
 log = logging.getLogger(__name__)
 
@@ -91,6 +91,7 @@ class MavsdkLink(StreamRequests, LinkResources):
         self.counters: dict[str, int] = {"messages": 0, "other_component": 0, "setpoints": 0, "send_dropped": 0,
                                          "bad_values": 0, "implausible_positions": 0}
         self.position_filter = PositionFilter()
+        self._chunks = StatustextChunks()
         if self.raw:  # only visible when the bytes pass through our own transport
             self.counters.update({"bad_packets": 0, "wrong_sysid": 0, "sent": 0})
         self._fields: dict[str, Any] = {f: getattr(VehicleState(), f) for f in VehicleState.__dataclass_fields__}
@@ -357,7 +358,7 @@ class MavsdkLink(StreamRequests, LinkResources):
             self._waiters.offer("heartbeat")
         elif name in _HEALTH_MESSAGES:
             fields = self._json(m.fields_json)
-            apply_health(self._fields, name, fields.get, now, self.flavour)
+            apply_health(self._fields, name, fields.get, now, self.flavour, self._chunks)
         if self.sensor.kind == "named_value" and name == "NAMED_VALUE_FLOAT":
             fields = self._json(m.fields_json)
             if str(fields.get("name", "")).rstrip("\x00") == self.sensor.name:

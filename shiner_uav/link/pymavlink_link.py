@@ -26,7 +26,7 @@ from shiner_uav.link.waiters import Waiters
 from shiner_uav.link.base import CommandRejected, LinkError, LinkResources, SensorSpec, VehicleState  # noqa: E402
 from shiner_uav.link.connstr import Endpoint, parse_connection  # noqa: E402
 from shiner_uav.link.plausibility import PositionFilter
-from shiner_uav.link.telemetry import StreamRequests, apply_health  # noqa: E402
+from shiner_uav.link.telemetry import StatustextChunks, StreamRequests, apply_health  # noqa: E402
 from shiner_uav.link.transport import Transport, make_transport  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -113,6 +113,7 @@ class PymavlinkLink(StreamRequests, LinkResources):
             "implausible_positions": 0,
         }
         self.position_filter = PositionFilter()
+        self._chunks = StatustextChunks()
         self.mav = mavlink2.MAVLink(_Sink(self._write), srcSystem=self.sysid, srcComponent=OWN_COMPONENT)
         self.mav.robust_parsing = True
         if signing_key is not None:
@@ -313,7 +314,7 @@ class PymavlinkLink(StreamRequests, LinkResources):
         elif mtype == "HOME_POSITION":
             self.home_amsl_m = msg.altitude * 1e-3
         else:
-            apply_health(f, mtype, lambda name: getattr(msg, name, None), now, self.flavour)
+            apply_health(f, mtype, lambda name: getattr(msg, name, None), now, self.flavour, self._chunks)
         if self.sensor.kind == "named_value":
             if mtype == "NAMED_VALUE_FLOAT" and msg.name == self.sensor.name:
                 self._sensor(msg.value, now)

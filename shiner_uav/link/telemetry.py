@@ -78,12 +78,46 @@ def _int(get: Callable[[str], Any], name: str) -> int | None:
     return int(value)
 
 
+class StatustextChunks:
+    """MAVLink 2 STATUSTEXT chunking (common.xml: a text over 50 bytes goes in chunks sharing a
+    non-zero `id`, `chunk_seq` 0, 1, ...; the last one is shorter than 50 bytes). PX4 1.14 chunks
+    "Arming denied: Resolve system health failures first" (51 bytes): without reassembly the
+    agent's latest text would be "t". A lost chunk: the pieces received are kept, in order."""
+
+    def __init__(self) -> None:
+        self._id = 0
+        self._parts: list[str] = []
+
+    def offer(self, text: str, text_id: int, seq: int) -> str | None:
+        """One chunk (already cleaned); the whole text when complete, else None."""
+        if text_id != self._id or seq == 0:
+            self._id, self._parts = text_id, []
+        self._parts.append(text)
+        if len(text) < 50:
+            whole, self._id, self._parts = "".join(self._parts), 0, []
+            return whole
+        return None
+
+
+def _chunk_text(get: Callable[[str], Any], chunks: StatustextChunks | None) -> str | None:
+    """STATUSTEXT's text, reassembled from its chunks (None: more chunks to come)."""
+    raw = get("text")
+    if isinstance(raw, (bytes, bytearray)):
+        raw = bytes(raw).split(b"\x00", 1)[0].decode("utf-8", errors="replace")
+    piece = str(raw).split("\x00", 1)[0] if raw is not None else ""
+    text_id, seq = get("id"), get("chunk_seq")
+    if chunks is None or not isinstance(text_id, int) or isinstance(text_id, bool) or text_id == 0:
+        return clean_statustext(piece)
+    whole = chunks.offer(piece, text_id, seq if isinstance(seq, int) and not isinstance(seq, bool) else 0)
+    return None if whole is None else clean_statustext(whole)
+
+
 def apply_health(fields: dict[str, Any], mtype: str, get: Callable[[str], Any], now_s: float,
-                 flavour: str | None) -> bool:
+                 flavour: str | None, chunks: StatustextChunks | None = None) -> bool:
     """Update the VehicleState fields from one health-related message; True if it was one.
 
     get(name) returns the message's field (None if missing). Values outside their MAVLink
-    type are ignored (never trusted, never fatal)."""
+    type are ignored (never trusted, never fatal). chunks: the link's STATUSTEXT reassembly."""
     if mtype == "GPS_RAW_INT":
         fix = _int(get, "fix_type")
         if fix is None or not 0 <= fix <= 255:
@@ -109,7 +143,7 @@ def apply_health(fields: dict[str, Any], mtype: str, get: Callable[[str], Any], 
             fields["ekf_flags"] = flags
             fields["ekf_time_s"] = now_s
     elif mtype == "STATUSTEXT":
-        text = clean_statustext(get("text"))
+        text = _chunk_text(get, chunks)
         if text:
             fields["statustext"] = text
             fields["statustext_time_s"] = now_s

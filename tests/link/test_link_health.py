@@ -105,3 +105,23 @@ def test_other_statustexts_are_not_arming_reasons(text):
     from shiner_uav.link.base import is_arming_text
 
     assert not is_arming_text(text)
+
+
+def test_a_chunked_statustext_is_reassembled_before_it_is_judged():
+    """PX4 1.14's "Arming denied: Resolve system health failures first" is 51 bytes: two chunks."""
+    from shiner_uav.link.telemetry import StatustextChunks, apply_health
+
+    text = "Arming denied: Resolve system health failures first"
+    chunks = StatustextChunks()
+    fields: dict = {}
+    apply_health(fields, "STATUSTEXT", {"text": text[:50], "id": 7, "chunk_seq": 0}.get, 1.0, "px4", chunks)
+    assert "statustext" not in fields  # more to come
+    apply_health(fields, "STATUSTEXT", {"text": text[50:], "id": 7, "chunk_seq": 1}.get, 1.0, "px4", chunks)
+    assert fields["statustext"] == text and fields["arming_text"] == text
+    # an unchunked text (id 0) in between is taken as it is; a lost last chunk is dropped with the next id
+    apply_health(fields, "STATUSTEXT", {"text": "x" * 50, "id": 8, "chunk_seq": 0}.get, 2.0, "px4", chunks)
+    apply_health(fields, "STATUSTEXT", {"text": "Takeoff denied! Please disarm and retry", "id": 0}.get, 2.1,
+                 "px4", chunks)
+    assert fields["statustext"] == "Takeoff denied! Please disarm and retry"
+    apply_health(fields, "STATUSTEXT", {"text": "y" * 20, "id": 9, "chunk_seq": 0}.get, 2.2, "px4", chunks)
+    assert fields["statustext"] == "y" * 20
