@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from shiner_uav.field.operator import SendCommand  # the operator's decisions are decisions too
+
 
 @dataclass(frozen=True)
 class SpawnMocks:
@@ -59,7 +61,18 @@ class Note:
     text: str
 
 
-Decision = SpawnMocks | SpawnRouter | SpawnAgent | GcsLand | StopAgents | StopWorld | KillAll | Mark | Note
+@dataclass(frozen=True)
+class ProvisionSigning:
+    """Give every vehicle its MAVLink 2 signing key over SETUP_SIGNING (--secure), before any agent starts."""
+
+
+@dataclass(frozen=True)
+class SpawnAttacker:
+    """Start the hostile process beside the swarm (the attack scenario)."""
+
+
+Decision = (SpawnMocks | SpawnRouter | SpawnAgent | GcsLand | StopAgents | StopWorld | KillAll | Mark | Note
+            | ProvisionSigning | SpawnAttacker | SendCommand)
 
 
 @dataclass(frozen=True)

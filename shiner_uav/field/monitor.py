@@ -7,10 +7,14 @@ the world, mark a moment. It never touches a process, a file or a clock: the
 orchestrator executes the decisions and feeds back what happened, and the tests
 drive it on a fake clock (like the agent's lifecycle).
 
-Phases: starting mocks -> (starting router) -> starting agents -> taking off ->
-swarming -> landing -> landing (GCS) -> stopping -> done. An operator's "go"
-(the ground commands of issue 9) slots in between starting agents and taking
-off, as a decision sent once every agent is healthy on the ground.
+Phases: starting mocks -> (provisioning signing) -> (starting router) ->
+starting agents -> (waiting for go) -> taking off -> swarming -> landing ->
+landing (GCS) -> stopping -> done. With an operator (shiner_uav.field.operator,
+the ground commands of issue 9) the agents wait healthy on the ground; the go is
+a decision sent once every agent waits for it, and the planned commands and the
+land after T steps are decisions too; their outcomes come back as
+`command_done`. With --secure every vehicle gets its MAVLink signing key
+(SETUP_SIGNING) before any agent starts (`signing_done`).
 
 Degrade, never collapse: one agent failing is a failure of the run (recorded
 with its time and cause; the first one is the run's reason) but not the end of
@@ -26,14 +30,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from shiner_uav.field.decisions import (Decision, Failure, GcsLand, KillAll, Mark, Note, SpawnAgent, SpawnMocks,
-                                        SpawnRouter, StopAgents, StopWorld)
+from shiner_uav.field.decisions import (Decision, Failure, GcsLand, KillAll, Mark, Note, ProvisionSigning,
+                                        SpawnAgent, SpawnAttacker, SpawnMocks, SpawnRouter, StopAgents, StopWorld)
+from shiner_uav.field.operator import GroundOperator, SendCommand, command_line
 from shiner_uav.field.output import ids_text
 from shiner_uav.field.records import END_PHASES, START_PHASES, SWARM_PHASES, FieldState
 from shiner_uav.field.scenario import FieldTimeouts
 
-__all__ = ["FlightMonitor", "Decision", "Failure", "GcsLand", "KillAll", "Mark", "Note", "SpawnAgent", "SpawnMocks",
-           "SpawnRouter", "StopAgents", "StopWorld", "LANDING_MODES"]
+__all__ = ["FlightMonitor", "Decision", "Failure", "GcsLand", "KillAll", "Mark", "Note", "ProvisionSigning",
+           "SendCommand", "SpawnAgent", "SpawnAttacker", "SpawnMocks", "SpawnRouter", "StopAgents", "StopWorld",
+           "LANDING_MODES"]
 
 LANDING_MODES = frozenset({"LAND", "RTL", "SMART_RTL", "AUTO_RTL"})
 
@@ -48,6 +54,9 @@ class FlightMonitor:
     mock_processes: int
     router: bool = False
     expected_exits: dict[int, set[int]] = field(default_factory=dict)  # sysid -> allowed exit codes
+    operator: GroundOperator | None = None  # None: the agents take off and end on their own
+    signing: bool = False  # provision MAVLink signing before the agents start
+    attack: bool = False  # start the hostile process once every agent waits for the go
 
     phase: str = "starting mocks"
     failures: list[Failure] = field(default_factory=list)
@@ -70,11 +79,14 @@ class FlightMonitor:
     _progress: tuple[int, float] = (0, 0.0)
     _world_dead: bool = False
     _world_stopped: bool = False
+    _signed: bool = False
+    _attacker: bool = False
+    _start_s: float = 0.0
 
     # ------------------------------------------------------------------ inputs
     def start(self, now_s: float, unix_s: float) -> list[Decision]:
         self._unix_offset = unix_s - now_s
-        self._since = now_s
+        self._since = self._start_s = now_s
         return [SpawnMocks()]
 
     @property
@@ -156,6 +168,23 @@ class FlightMonitor:
         self.gcs_result[sysid] = accepted
         return [Note(f"GCS: NAV_LAND to vehicle {sysid} {'accepted' if accepted else 'not accepted'}")]
 
+    def signing_done(self, ok: bool, detail: str, now_s: float) -> list[Decision]:
+        """Every vehicle's MAVLink signing key was (ok) or was not provisioned."""
+        out: list[Decision] = [Note(f"MAVLink signing: {detail}")]
+        if ok:
+            self._signed = True
+        else:
+            self._abort(now_s, 0, "signing", f"MAVLink signing not provisioned: {detail}", out)
+        return out + self.tick(now_s)
+
+    def command_done(self, d: SendCommand, sent_s: float, outcome: dict[str, Any], now_s: float) -> list[Decision]:
+        """The answers to a command are in (`outcome`: CommandOutcome.to_json())."""
+        assert self.operator is not None
+        record = self.operator.done(d, sent_s - self._start_s, outcome, {
+            i: t - self._start_s for i, t in self._exit_at.items()})
+        self.state.commands.append(record)
+        return [Note(command_line(record))] + self.tick(now_s)
+
     def world_stopped(self, now_s: float) -> None:
         """The mocks and the router are gone: the run is over."""
         self.phase = "done"
@@ -164,14 +193,18 @@ class FlightMonitor:
     def tick(self, now_s: float) -> list[Decision]:
         out: list[Decision] = []
         handler = {
-            "starting mocks": self._tick_mocks, "starting router": self._tick_router,
-            "starting agents": self._tick_agents, "taking off": self._tick_takeoff,
+            "starting mocks": self._tick_mocks, "provisioning signing": self._tick_signing,
+            "starting router": self._tick_router, "starting agents": self._tick_agents,
+            "waiting for go": self._tick_go, "taking off": self._tick_takeoff,
             "swarming": self._tick_swarming, "landing": self._tick_landing,
             "landing (stopping agents)": self._tick_landing, "landing (GCS)": self._tick_gcs,
         }.get(self.phase)
         if handler is not None:
             handler(now_s, out)
-        if self.phase in ("starting agents", "taking off", "swarming", "landing", "landing (stopping agents)"):
+        if self.phase in ("taking off", "swarming") and self.operator is not None and not self.abort_reason:
+            out.extend(self.operator.poll(now_s, self.state, self.live()))
+        if self.phase in ("starting agents", "waiting for go", "taking off", "swarming", "landing",
+                          "landing (stopping agents)"):
             self._gcs_for_orphans(now_s, out)
             if self._spawned and not self.live() and self.phase != "starting agents":
                 self._enter_gcs_phase(now_s, out)
@@ -183,15 +216,29 @@ class FlightMonitor:
             return
         if len(self._mocks_ready) >= self.mock_processes:
             self._mark("mocks_ready", now_s, out)
-            if self.router:
-                self._enter("starting router", now_s)
-                out.append(SpawnRouter())
+            if self.signing:
+                self._enter("provisioning signing", now_s)
+                out.append(ProvisionSigning())
             else:
-                self._enter("starting agents", now_s)
-                self._tick_agents(now_s, out)
+                self._after_mocks(now_s, out)
         elif now_s - self._since > self.timeouts.ready_s:
             self._abort(now_s, 0, "mock start", f"mock not ready after {self.timeouts.ready_s:g} s", out)
             self._stop_world(out, self.abort_reason)
+
+    def _after_mocks(self, now_s: float, out: list[Decision]) -> None:
+        if self.router:
+            self._enter("starting router", now_s)
+            out.append(SpawnRouter())
+        else:
+            self._enter("starting agents", now_s)
+            self._tick_agents(now_s, out)
+
+    def _tick_signing(self, now_s: float, out: list[Decision]) -> None:
+        if self.abort_reason:
+            self._stop_world(out, self.abort_reason)
+        elif self._signed:
+            self._mark("signing_provisioned", now_s, out)
+            self._after_mocks(now_s, out)
 
     def _tick_router(self, now_s: float, out: list[Decision]) -> None:
         if self.abort_reason:
@@ -217,7 +264,37 @@ class FlightMonitor:
             starting += 1
             out.append(SpawnAgent(sysid))
         self._mark("agents_started", now_s, out)
-        self._enter("taking off", now_s)
+        if self.operator is not None:
+            self._enter("waiting for go", now_s)
+            self._tick_go(now_s, out)
+        else:
+            self._enter("taking off", now_s)
+
+    def _tick_go(self, now_s: float, out: list[Decision]) -> None:
+        """Every running agent waits for the go on the ground: (the attacker, then) the go."""
+        assert self.operator is not None
+        if self.abort_reason:
+            self._enter_stopping_agents(now_s, out)
+            return
+        live = self.live()
+        if self.attack and not self._attacker and live and len(self.operator.waiting(self.state, live)) == len(live):
+            self._attacker = True
+            out.append(SpawnAttacker())
+        go = self.operator.go(now_s, self.state, live)
+        if go is None and now_s - self._since > self.timeouts.takeoff_s:
+            slow = [i for i in live if i not in self.operator.waiting(self.state, live)]
+            if slow:
+                self._fail(now_s, slow[0], "take-off timeout",
+                           f"take-off timeout: {len(slow)} vehicle(s) not waiting for the go after "
+                           f"{self.timeouts.takeoff_s:g} s (sysid {ids_text(slow)})", out)
+                self._stop(slow, "take-off timeout", out)
+            go = self.operator.go_partial(now_s, self.state, live, "the others waited for the go "
+                                          f"{self.timeouts.takeoff_s:g} s")
+            self._since = now_s
+        if go is not None:
+            out.append(go)
+            self._mark("go", now_s, out)
+            self._enter("taking off", now_s)
 
     def _airborne(self, sysid: int) -> bool:
         t = self.state.tracks[sysid]

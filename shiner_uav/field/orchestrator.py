@@ -26,13 +26,16 @@ import numpy as np
 
 from shiner_uav.field import monitor as m
 from shiner_uav.field.hooks import Hooks, probe
+from shiner_uav.field.ground import FieldStation
 from shiner_uav.field.injector import FaultInjector, Fired
+from shiner_uav.field.operator import GroundOperator, SendCommand
 from shiner_uav.field.procs import Child, Supervisor
 from shiner_uav.field.progress import Progress, snapshot
 from shiner_uav.field.records import FieldState
 from shiner_uav.field.resources import ResourceMonitor
 from shiner_uav.field.runfiles import RunFiles, free_port_block, free_tcp_port
 from shiner_uav.field.scenario import Scenario
+from shiner_uav.field.security import RunSecurity
 
 READY_PREFIX = "mock-vehicle: ready"
 TICK_S = 0.25
@@ -67,6 +70,8 @@ class FieldOptions:
     mock_cmd: list[str] | None = None  # replaces `python -c <mock-vehicle main>` (tests use stand-ins)
     agent_cmd: list[str] | None = None  # replaces `python -c <shiner-uav main> agent`
     hooks: Hooks | None = None  # what the mock and agent accept (None: ask the installed ones)
+    secure: bool = False  # a keyring per run, Zenoh signed, MAVLink signed (shiner_uav.field.security)
+    tls: bool = False  # with secure: Zenoh over TLS + mTLS + ACL too
 
 
 @dataclass
@@ -89,6 +94,8 @@ class RunResult:
     injections: list[Fired] = field(default_factory=list)
     record_dirs: dict[int, Path] = field(default_factory=dict)
     zenoh: str = "peer"
+    security: dict[str, Any] = field(default_factory=lambda: {"secure": False})
+    station: dict[str, int] = field(default_factory=dict)  # the ground station's bus counters
 
 
 class Orchestrator:
@@ -112,8 +119,15 @@ class Orchestrator:
             self.state.notes.append(f"the mock has no MOCK_BOOT_SCALE: boot_scale {spec.mock.boot_scale:g} not "
                                     "applied (its own boot timeline runs)")
         exits = {i: set(e.codes) for i, e in spec.exits().items()}
+        o = spec.origin
+        operator = GroundOperator(spec.operator, opts.steps, (o.lat_deg, o.lon_deg, o.alt_m)) \
+            if self.files.operated else None
         self.monitor = m.FlightMonitor(self.state, spec.timeouts, spec.rule.dt_s, len(self.files.mock_ranges()),
-                                       router=zenoh == "router", expected_exits=exits)
+                                       router=zenoh == "router", expected_exits=exits, operator=operator,
+                                       signing=opts.secure, attack=spec.attack is not None and operator is not None)
+        self.station: FieldStation | None = None
+        self.security: RunSecurity | None = None
+        self.attacker: Child | None = None
         self.injector = FaultInjector(list(spec.faults.inject))
         self.sup = Supervisor(grace_s=spec.timeouts.grace_s)
         self.res = ResourceMonitor()
@@ -135,6 +149,7 @@ class Orchestrator:
         self._reported: set[str] = set()
         self._tasks: set[asyncio.Task[Any]] = set()
         self._t0 = 0.0
+        self._attack_end = 0.0
 
     # -- the loop --------------------------------------------------------------------------------
     async def run(self, progress: Progress) -> RunResult:
@@ -142,6 +157,11 @@ class Orchestrator:
         installed = self._install_signals()
         self._t0 = time.monotonic()
         try:
+            if self.opts.secure:
+                self.security = RunSecurity.create(self.opts.out / "keys", self.files.swarm, self.files.sysids,
+                                                   tls=self.opts.tls)
+                self.files.security = self.security
+                self.result.security = self.security.summary()
             self.files.write_inputs(self.spawn)
             await self._do(self.monitor.start(self._t0, time.time()))
             self.injector.unix_offset_s = time.time() - self._t0
@@ -159,6 +179,11 @@ class Orchestrator:
             for sig in installed:
                 asyncio.get_running_loop().remove_signal_handler(sig)
             self.sup.close()
+            if self.station is not None:
+                self.result.station = self.station.counters()
+                self.station.close()
+            if self.security is not None:
+                self.result.security = self.security.summary()
             self._finish_result()
             self.state.phase = "done"
             progress.update(snapshot(self.state, self.darkest))
@@ -212,7 +237,14 @@ class Orchestrator:
             elif isinstance(d, m.SpawnRouter):
                 await self._spawn_router()
             elif isinstance(d, m.SpawnAgent):
+                self._open_station()
                 await self._spawn_agent(d.sysid)
+            elif isinstance(d, m.ProvisionSigning):
+                self._spawn_task(self._provision())
+            elif isinstance(d, m.SpawnAttacker):
+                await self._spawn_attacker()
+            elif isinstance(d, SendCommand):
+                self._spawn_task(self._send_command(d))
             elif isinstance(d, m.GcsLand):
                 self._gcs(d.sysid, f"landing vehicle {d.sysid} over its GCS link ({d.reason})", pilot=False)
             elif isinstance(d, m.StopAgents):
@@ -232,6 +264,48 @@ class Orchestrator:
                     self.res.mark(d.name)
             elif isinstance(d, m.Note):
                 self._note(d.text)
+
+    def _spawn_task(self, coro: Any) -> None:
+        task = asyncio.create_task(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    def _open_station(self) -> None:
+        """The ground station, once, before the first agent starts (its router, or its TLS peers, are up)."""
+        if self.station is None and self.files.operated:
+            self.station = FieldStation(self.files.swarm, self.security.ground_security() if self.security else None,
+                                        self.files.station_zenoh_config(), self.state.acks_heard)
+
+    async def _send_command(self, d: SendCommand) -> None:
+        assert self.station is not None
+        op = self.sc.spec.operator
+        sent = time.monotonic()
+        self._note(f"operator: sending {d.kind} to sysid {', '.join(map(str, d.expected))} ({d.reason})")
+        outcome = await self.station.send(d, op.timeout_s, op.resend_s)
+        await self._do(self.monitor.command_done(d, sent, outcome, time.monotonic()))
+        self._wake.set()
+
+    async def _provision(self) -> None:
+        assert self.security is not None
+        ok, detail = await asyncio.to_thread(self.security.provision_all, self.files.gcs_connect)
+        await self._do(self.monitor.signing_done(ok, detail, time.monotonic()))
+        self._wake.set()
+
+    async def _spawn_attacker(self) -> None:
+        from shiner_uav.field.attack import attacker_argv
+
+        spec = self.sc.spec
+        assert spec.attack is not None
+        duration = spec.attack.duration_s(spec, self.opts.steps)
+        zenoh_cfg = str(self.opts.out / "zenoh-client.json5") if self.files.zenoh == "router" else None
+        argv = attacker_argv(self.opts.python, spec.attack, self.files.swarm, duration, self.opts.out / "attack.json",
+                             zenoh_cfg)
+        self.attacker = await self.sup.spawn("attacker", argv, log_path=self.opts.out / "attacker.log",
+                                             stderr_path=self.opts.out / "attacker.stderr.log")
+        self.res.add(self.attacker, "attacker")
+        self._attack_end = time.monotonic() + duration
+        self._note(f"attack: the hostile process starts beside the swarm for {duration:.0f} s "
+                   f"(no key; {spec.attack.flood_rate_hz:g} flood messages/s)")
 
     def _note(self, text: str) -> None:
         self.state.notes.append(text)
@@ -313,14 +387,15 @@ class Orchestrator:
         from shiner_uav.field.gcs import command_land, command_mode
 
         connect = self.files.gcs_connect(sysid)
+        key = self.security.mavlink_key(sysid) if self.security is not None else None
         self._note(text)
 
         async def send() -> None:
             if mode:
-                ok = await asyncio.to_thread(command_mode, connect, sysid, self.opts.autopilot, mode)
+                ok = await asyncio.to_thread(command_mode, connect, sysid, self.opts.autopilot, mode, 10.0, key)
                 self._note(f"GCS: DO_SET_MODE {mode} to vehicle {sysid} {'accepted' if ok else 'not accepted'}")
                 return
-            ok = await asyncio.to_thread(command_land, connect, sysid)
+            ok = await asyncio.to_thread(command_land, connect, sysid, 10.0, key)
             if ok:
                 self.result.gcs_landed.append(sysid)
             if pilot:
@@ -335,6 +410,14 @@ class Orchestrator:
     async def _stop_world(self) -> None:
         """Stop the mocks and the router (agents still running too), then the run is over."""
         grace = 0.5 if self.monitor.signals >= 2 else self.sc.spec.timeouts.grace_s
+        if self.attacker is not None and self.attacker.returncode is None and not self.monitor.abort_reason:
+            # its report is written when its duration is over: let it finish (a little past, at most)
+            wait_s = max(0.0, self._attack_end - time.monotonic()) + 15.0
+            self._note(f"attack: waiting up to {wait_s:.0f} s for the hostile process to write attack.json")
+            try:
+                await asyncio.wait_for(asyncio.shield(self.sup.wait(self.attacker)), wait_s)
+            except asyncio.TimeoutError:
+                self._note("attack: the hostile process did not finish; stopped")
         await self.sup.stop_all(lambda c: c.returncode is None and c not in self.agents.values(), grace_s=grace)
         await self.sup.stop_all(lambda c: c.returncode is None, grace_s=1.0)
         self._poll_events()

@@ -24,8 +24,10 @@ class _Struct(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
     pass
 
 
-CHECKS = ("completed", "landed", "failsafes", "neighbours", "converged", "deadlines", "records", "expected")
-"""The verdict's named checks, in the order they are reported."""
+CHECKS = ("completed", "landed", "failsafes", "neighbours", "converged", "deadlines", "records", "commands", "held",
+          "attacked", "attack_states", "attack_commands", "attack_neighbours", "expected")
+"""The verdict's named checks, in the order they are reported ("held": only with a planned hold; the
+attack checks: only in a scenario with an `[attack]`, shiner_uav.field.attack)."""
 
 INJECT_ACTIONS = ("agent_kill", "set_mode", "gcs_land", "router_kill", "router_start")
 
@@ -219,7 +221,10 @@ class VerdictConfig(_Struct):
     least convergence_margin_m below the start's);
     deadline_miss_fraction_max: steps late by more than a resend period;
     record_position_tolerance_m: each recorded step's own position against the ground truth;
-    truth_gap_max_s: the longest gap in a vehicle's ground truth while it was stepping.
+    truth_gap_max_s: the longest gap in a vehicle's ground truth while it was stepping;
+    hold_stop_within_s / hold_stop_speed_mps: after an operator's hold every vehicle's true
+    horizontal speed is below hold_stop_speed_mps from hold_stop_within_s after the hold was sent
+    until the resume.
     """
 
     landed_fraction_min: float = 1.0
@@ -230,13 +235,16 @@ class VerdictConfig(_Struct):
     deadline_miss_fraction_max: float = 0.02
     record_position_tolerance_m: float = 3.0
     truth_gap_max_s: float = 1.0
+    hold_stop_within_s: float = 2.0
+    hold_stop_speed_mps: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ("landed_fraction_min", "deadline_miss_fraction_max"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"`{name}` must be a fraction in [0, 1], got {value}")
-        for name in ("neighbours_mean_min", "convergence_margin_m", "record_position_tolerance_m", "truth_gap_max_s"):
+        for name in ("neighbours_mean_min", "convergence_margin_m", "record_position_tolerance_m", "truth_gap_max_s",
+                     "hold_stop_within_s", "hold_stop_speed_mps"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"`{name}` must be >= 0, got {value}")

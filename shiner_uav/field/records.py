@@ -59,6 +59,8 @@ class AgentTrack:
     exit_t: float | None = None  # unix time of the agent's "exit" event
     process_code: int | None = None  # the process's exit status
     bad_lines: int = 0
+    operator: list[dict[str, Any]] = field(default_factory=list)  # operator commands it handled: kind, accepted, t
+    stats: dict[str, Any] = field(default_factory=dict)  # its last "stats" event (bus, neighbour, link counters)
 
     @property
     def last_step(self) -> StepSample | None:
@@ -82,6 +84,8 @@ class FieldState:
     notes: list[str] = field(default_factory=list)  # orchestrator actions worth reporting
     armed: dict[int, bool] = field(default_factory=dict)  # per vehicle, from the mock's arm/disarm events
     modes: dict[int, str] = field(default_factory=dict)  # per vehicle, from the mock's mode_change events
+    commands: list[dict[str, Any]] = field(default_factory=list)  # the operator's commands and their answers
+    acks_heard: list[dict[str, Any]] = field(default_factory=list)  # every ack on the bus (sysid, cmd_id, kind, ...)
 
     def __post_init__(self) -> None:
         for i in self.sysids:
@@ -130,6 +134,11 @@ class FieldState:
             track.failsafes.append({"sysid": sysid, "source": "agent", "kind": str(ev.get("kind", "?")),
                                     "action": str(ev.get("action", "")), "detail": str(ev.get("detail", "")),
                                     "t": t})
+        elif kind == "operator":
+            track.operator.append({"t": t, "kind": str(ev.get("kind", "?")), "accepted": bool(ev.get("accepted")),
+                                   "detail": str(ev.get("detail", "")), "phase": str(ev.get("phase", ""))})
+        elif kind == "stats":
+            track.stats = {k: v for k, v in ev.items() if k not in ("t", "sysid", "event") and isinstance(v, dict)}
         elif kind == "exit":
             try:
                 track.exit_code = int(ev.get("code", -1))
@@ -218,6 +227,8 @@ class Truth:
     down_m: np.ndarray
     armed: np.ndarray
     mode: np.ndarray
+    vn_mps: np.ndarray | None = None  # the mock's true velocity (None: not in the record)
+    ve_mps: np.ndarray | None = None
 
     @property
     def sysids(self) -> list[int]:
@@ -241,6 +252,14 @@ class Truth:
             for c in range(2):
                 out[:, j, c] = np.interp(times_s, t, pts[:, c], left=np.nan, right=np.nan)
         return out
+
+    def speeds(self, sysid: int) -> tuple[np.ndarray, np.ndarray]:
+        """(times, true horizontal speed m/s) of one vehicle, time-sorted (empty without velocities)."""
+        if self.vn_mps is None or self.ve_mps is None:
+            return np.empty(0), np.empty(0)
+        sel = self.sysid == sysid
+        order = np.argsort(self.time_s[sel], kind="stable")
+        return self.time_s[sel][order], np.hypot(self.vn_mps[sel], self.ve_mps[sel])[order]
 
     def final_state(self, sysid: int) -> tuple[bool, float] | None:
         """(armed, height above the origin in m) in the vehicle's last row, or None if absent."""
@@ -275,7 +294,8 @@ def load_truth(paths: Iterable[Path], offsets_s: Iterable[float | None] | None =
     offsets_s: per file, seconds to add to its time_s (each mock process has its own
     clock; with every offset known, Truth.time_s is unix time). None: times as written.
     """
-    cols: dict[str, list[Any]] = {k: [] for k in ("time_s", "sysid", "north_m", "east_m", "down_m", "armed", "mode")}
+    cols: dict[str, list[Any]] = {k: [] for k in ("time_s", "sysid", "north_m", "east_m", "down_m", "armed", "mode",
+                                                   "vn_mps", "ve_mps")}
     paths = list(paths)
     offsets = list(offsets_s) if offsets_s is not None else [None] * len(paths)
     for path, offset in zip(paths, offsets):
@@ -285,20 +305,20 @@ def load_truth(paths: Iterable[Path], offsets_s: Iterable[float | None] | None =
         with open(path, newline="") as fh:
             for row in csv.DictReader(fh):
                 try:
-                    cols["time_s"].append(float(row["time_s"]) + shift)
-                    cols["sysid"].append(int(row["sysid"]))
-                    cols["north_m"].append(float(row["north_m"]))
-                    cols["east_m"].append(float(row["east_m"]))
-                    cols["down_m"].append(float(row["down_m"]))
-                    cols["armed"].append(_truthy(row.get("armed", "0")))
-                    cols["mode"].append(row.get("mode", ""))
+                    row_values = (float(row["time_s"]) + shift, int(row["sysid"]), float(row["north_m"]),
+                                  float(row["east_m"]), float(row["down_m"]), _truthy(row.get("armed", "0")),
+                                  row.get("mode", ""), float(row.get("vn_mps") or "nan"),
+                                  float(row.get("ve_mps") or "nan"))
                 except (KeyError, TypeError, ValueError):
                     continue  # a torn last line of a killed process
+                for name, value in zip(cols, row_values):
+                    cols[name].append(value)
     return Truth(
         time_s=np.array(cols["time_s"], dtype=float), sysid=np.array(cols["sysid"], dtype=int),
         north_m=np.array(cols["north_m"], dtype=float), east_m=np.array(cols["east_m"], dtype=float),
         down_m=np.array(cols["down_m"], dtype=float), armed=np.array(cols["armed"], dtype=bool),
-        mode=np.array(cols["mode"], dtype=object),
+        mode=np.array(cols["mode"], dtype=object), vn_mps=np.array(cols["vn_mps"], dtype=float),
+        ve_mps=np.array(cols["ve_mps"], dtype=float),
     )
 
 

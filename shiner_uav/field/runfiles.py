@@ -3,8 +3,9 @@
 Layout of --out: agent.toml (the agents' config), field.toml, mock/layout-J.toml,
 mock/faults.toml, mock/truth-J.csv and events-J.jsonl (written by the mocks),
 agents/<sysid>/ (log, stderr, flight record, tlog), zenoh-router.json5 and
-zenoh-client.json5 in router mode. Ports: vehicle i is on P+i-1 for its agent
-and P+N+i-1 for its ground-station link.
+zenoh-client.json5 in router mode, keys/ with --secure (shiner_uav.field.security),
+attack.json and attacker.log in the attack scenario. Ports: vehicle i is on P+i-1
+for its agent and P+N+i-1 for its ground-station link.
 """
 
 from __future__ import annotations
@@ -100,6 +101,7 @@ class RunFiles:
     python: str = sys.executable
     mock_cmd: list[str] | None = None
     agent_cmd: list[str] | None = None
+    security: Any = None  # shiner_uav.field.security.RunSecurity with --secure
 
     @property
     def gcs_base_port(self) -> int:
@@ -194,17 +196,25 @@ class RunFiles:
             "--connect", f"udpout:127.0.0.1:{self.base_port + sysid - 1}",
             "--config", str(self.out / "agent.toml"),
             "--swarm", self.swarm,
-            "--steps", str(self.steps),
             "--seed", str(self.seed),
             "--record", str(self.agent_dir(sysid)),
             "--log-format", "json",
             "--backend", self.backend,
             "--wait-swarm", str(self.vehicles),
         ]
-        if "--go" in self.hooks.agent_flags:
-            # the operator's go is the orchestrator's ground-command step (issue 9); until it
-            # sends one, the agents take off on their own once healthy, as before
-            argv += ["--go", "now"]
+        op = self.scenario.spec.operator
+        if self.operated:
+            # the operator's path (issue 9): wait healthy on the ground for the go, land on the
+            # land; the run length is only a backstop (shiner_uav.field.operator)
+            argv += ["--go", "operator", "--duration", f"{op.backstop_s(self.steps, self.scenario.spec.rule.dt_s):g}"]
+        else:
+            argv += ["--steps", str(self.steps)]
+            if "--go" in self.hooks.agent_flags:
+                argv += ["--go", "now"]  # a run without an operator (unsigned unless --secure)
+        if self.security is not None:
+            argv += self.security.agent_flags(sysid)
+        elif self.operated:
+            argv += ["--insecure"]
         if self.zenoh == "router":
             argv += ["--zenoh-config", str(self.out / "zenoh-client.json5")]
         faults = self.scenario.spec.faults.agent_faults(sysid)
@@ -213,6 +223,17 @@ class RunFiles:
         if faults.bus_rx_loss:
             argv += ["--fault-bus-rx-loss", f"{faults.bus_rx_loss:g}"]
         return argv
+
+    @property
+    def operated(self) -> bool:
+        """Whether the orchestrator is the operator (go, commands, land) of this run."""
+        return self.scenario.spec.operator.operated and "--go" in self.hooks.agent_flags
+
+    def station_zenoh_config(self) -> str | None:
+        """The ground station's Zenoh config: the router's client, the TLS profile, else the default peer."""
+        if self.security is not None and self.security.tls:
+            return self.security.ground_zenoh_config()
+        return str(self.out / "zenoh-client.json5") if self.zenoh == "router" else None
 
     def router_argv(self) -> list[str]:
         return [self.python, "-c", ROUTER_BOOT, str(self.out / "zenoh-router.json5")]

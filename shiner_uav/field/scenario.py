@@ -24,6 +24,8 @@ import numpy as np
 
 from shiner_uav.agent.config import FenceConfig, ReferenceConfig, RuleConfig, agent_config_from_dict
 from shiner_uav.config import ConfigError, decode, load_toml, require_non_negative, require_positive
+from shiner_uav.field.attack import AttackSettings
+from shiner_uav.field.operator import OperatorSettings
 from shiner_uav.field.plan import FaultPlan, Expectation, VerdictConfig, exit_expectations
 from shiner_uav.field_files import field_from_config
 
@@ -161,8 +163,12 @@ class FieldScenario(_Struct, kw_only=True):
     radii_m: list[float] = []
     envelope_seeds: int = 10
     timeouts: FieldTimeouts = FieldTimeouts()
+    operator: OperatorSettings = OperatorSettings()
+    attack: AttackSettings | None = None
 
     def __post_init__(self) -> None:
+        if self.attack is not None and not self.operator.operated:
+            raise ValueError("`[attack]` needs `operator.mode = \"operator\"` (forged commands against real ones)")
         for name in ("vehicles", "steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}")
@@ -256,11 +262,14 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 
 def agent_config_table(scenario: Scenario, vehicles: int) -> dict[str, Any]:
-    """The agent TOML table for this scenario, validated as an AgentConfig."""
+    """The agent TOML table for this scenario, validated as an AgentConfig. With an operator whose
+    go brings the reference point (`operator.reference = "go"`) the agents are given none."""
     spec = scenario.spec
+    base = {} if spec.operator.operated and spec.operator.reference == "go" else {
+        "reference": msgspec.to_builtins(spec.origin)}
     table = _merge(
         {
-            "reference": msgspec.to_builtins(spec.origin),
+            **base,
             "rule": msgspec.to_builtins(spec.rule),
             "fence": msgspec.to_builtins(spec.fence),
             "timeouts": {"wait_swarm_s": spec.timeouts.takeoff_s},

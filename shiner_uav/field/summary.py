@@ -32,7 +32,15 @@ def build_summary(scenario: Scenario, opts: FieldOptions, result: RunResult, tru
     evidence = Evidence(state=state, steps=opts.steps, dt_s=spec.rule.dt_s, injections=result.injections,
                         gcs_landed=result.gcs_landed, records=records)
     bad = unexpected(spec.expect, evidence, result.killed)
-    verdict = checks(scenario, opts.vehicles, result.abort_reason, evidence, truth, conv, env, result.killed)
+    attack_checks, attack = None, None
+    if spec.attack is not None:
+        from shiner_uav.field.attack import judge, load_attack
+
+        attack_checks, attack = judge(spec.attack, load_attack(opts.out / "attack.json"), state, truth,
+                                      result.record_dirs, spec.rule.dt_s)
+        attack["secure"] = result.security.get("secure", False)
+    verdict = checks(scenario, opts.vehicles, result.abort_reason, evidence, truth, conv, env, result.killed,
+                     attack_checks)
     tracks = state.tracks.values()
     steps_reported = sum(len(t.steps) for t in tracks)
     misses = sum(t.deadline_misses for t in tracks)
@@ -72,6 +80,10 @@ def build_summary(scenario: Scenario, opts: FieldOptions, result: RunResult, tru
                            "deadline_misses": t.deadline_misses, "last_phase": t.phase}
             for t in tracks
         },
+        "operator": spec.operator.mode,
+        "commands": state.commands,
+        "security": result.security,
+        "attack": attack,
         "killed_agents": result.killed,
         "gcs_landed": result.gcs_landed,
         "injections": [dataclasses.asdict(f) for f in result.injections],

@@ -7,6 +7,9 @@ neighbours mean neighbours a vehicle used per step, above the scenario's floor
 converged  end median distance inside the flown simulator's envelope, or below the start by a margin
 deadlines  fraction of steps late by more than a resend period
 records    every flight record complete (shiner_uav.field.flightrecords)
+commands   every operator command accepted by every running vehicle; held: every vehicle stopped
+           after the hold (shiner_uav.field.verdict_ops)
+attack...  the attack scenario's checks (shiner_uav.field.attack)
 expected   every consequence the scenario's fault plan says must happen did (shiner_uav.field.expect)
 
 Each check is {ok, value, threshold, detail}. The exit status is 0 when every
@@ -76,8 +79,11 @@ def _check(ok: bool, value: Any, threshold: Any, detail: str) -> dict[str, Any]:
 
 
 def checks(scenario: Any, vehicles: int, abort_reason: str, evidence: Evidence, truth: Truth | None,
-           conv: Convergence, env: Envelope | None, killed: list[int]) -> dict[str, dict[str, Any]]:
-    """Every check of CHECKS (shiner_uav.field.plan), in order."""
+           conv: Convergence, env: Envelope | None, killed: list[int],
+           more: dict[str, dict[str, Any]] | None = None) -> dict[str, dict[str, Any]]:
+    """Every check of CHECKS (shiner_uav.field.plan), in order; `more`: the attack's checks."""
+    from shiner_uav.field.verdict_ops import commands_check, held_check
+
     spec = scenario.spec
     v = spec.verdict
     state = evidence.state
@@ -108,6 +114,11 @@ def checks(scenario: Any, vehicles: int, abort_reason: str, evidence: Evidence, 
     out["records"] = _check(not problems, len(problems), 0,
                             "; ".join(problems[:3]) + (f" (+{len(problems) - 3} more)" if len(problems) > 3 else "")
                             if problems else f"{len(evidence.records)} records complete")
+    out["commands"] = commands_check(state, spec.operator.operated)
+    held = held_check(state, truth, v.hold_stop_within_s, v.hold_stop_speed_mps)
+    if held is not None:
+        out["held"] = held
+    out.update(more or {})
     judged = judge(spec.expect, evidence)
     unmet = [f"{describe(e)}: {why}" for e, ok, why in judged if not ok]
     fails = [e for e in spec.expect if isinstance(e, p.ExpectVerdictFails)]
