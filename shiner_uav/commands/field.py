@@ -36,6 +36,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="run the fault matrix (every configs/field/faults/ scenario); write matrix.md and matrix.json "
                         "into --out (default field-out/matrix)")
     p.add_argument("--only", metavar="ROWS", help="with --matrix: only these rows, comma separated (e.g. link-cut,agent-kill)")
+    p.add_argument("--secure", action="store_true",
+                   help="signed on both MAVLink and Zenoh: a keyring per run in --out/keys, each agent with only its "
+                        "own bundle, the ground station with the operator key, every vehicle's MAVLink signing key "
+                        "sent with SETUP_SIGNING before its agent starts")
+    p.add_argument("--tls", action="store_true",
+                   help="with --secure: Zenoh over TLS with mutual authentication and the access control of "
+                        "`shiner-uav keys zenoh-config` too (peer mode only)")
     p.add_argument("--animate", action="store_true", help="also write swarm.gif")
     p.add_argument("--progress", action="store_true", help="live progress even when not on a terminal")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -75,7 +82,7 @@ def run_matrix(args: argparse.Namespace) -> int:
         opts = FieldOptions(out=row_out, vehicles=spec.vehicles, steps=spec.steps, seed=spec.seed,
                             autopilot=args.autopilot or spec.autopilot, backend=args.backend or spec.backend,
                             mock_processes=spec.mock.processes, progress=_progress_mode(args, stream),
-                            progress_stream=stream, hooks=hooks)
+                            progress_stream=stream, hooks=hooks, secure=args.secure, tls=args.tls)
         return run_field(scenario, opts)
 
     def note(text: str) -> None:
@@ -96,6 +103,8 @@ def run(args: argparse.Namespace) -> int:
     from shiner_uav.field.run import run_field
     from shiner_uav.field.scenario import load_scenario
 
+    if args.tls and not args.secure:
+        raise UsageError("--tls needs --secure (the TLS profiles come from the run's keyring)")
     if args.matrix:
         return run_matrix(args)
     if args.only:
@@ -113,6 +122,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--vehicles {vehicles}: the scenario's faults name a vehicle beyond that")
     if args.zenoh == "peer" and any(j.action.startswith("router") for j in spec.faults.inject):
         raise UsageError("--zenoh peer: the scenario's faults kill and restart the Zenoh router")
+    if args.tls and (args.zenoh or spec.zenoh) == "router":
+        raise UsageError("--tls: the TLS profiles are peer-to-peer; not with a Zenoh router")
     spec.layout.positions(vehicles)  # fails early if the layout cannot hold them
     out = args.out or Path("field-out") / scenario.name
     stream = sys.stderr if args.json else sys.stdout
@@ -122,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
         seed=spec.seed if args.seed is None else args.seed,
         autopilot=args.autopilot or spec.autopilot, backend=args.backend or spec.backend,
         mock_processes=args.mock_processes or spec.mock.processes, base_port=args.base_port,
-        progress=mode, progress_stream=stream, zenoh=args.zenoh,
+        progress=mode, progress_stream=stream, zenoh=args.zenoh, secure=args.secure, tls=args.tls,
     )
     summary = run_field(scenario, opts, animate=args.animate)
     if args.json:

@@ -153,7 +153,11 @@ def judge(settings: AttackSettings, attack: dict[str, Any] | None, state: FieldS
         checks["attacked"] = _check(False, None, "attack.json", "the attacker wrote no attack.json")
     else:
         start, end = float(attack.get("start_unix_s", math.inf)), float(attack.get("end_unix_s", -math.inf))
-        covered = sum(1 for t in all_t if start <= t <= end) / len(all_t) if all_t else 0.0
+        go = [float(c["sent_unix_s"]) for c in state.commands if c["kind"] == "go"]
+        if all_t:
+            covered = sum(1 for t in all_t if start <= t <= end) / len(all_t)
+        else:  # no step flown (the attack may be why): it covered the flight if it covered the go
+            covered = 1.0 if go and start <= go[0] <= end else 0.0
         heard = set(attack.get("real_sysids_heard", []))
         sent = int(attack.get("total", 0))
         figures.update({"sent": attack.get("sent", {}), "sent_total": sent,
@@ -166,7 +170,8 @@ def judge(settings: AttackSettings, attack: dict[str, Any] | None, state: FieldS
                                     f"{sent} messages sent over {end - start:.1f} s (flood "
                                     f"{attack.get('flood_rate_achieved_per_s')}/s), heard sysid "
                                     f"{sorted(heard) or 'none'} of {sorted(real)}, window covered "
-                                    f"{100 * covered:.0f}% of the steps")
+                                    + (f"{100 * covered:.0f}% of the steps" if all_t else
+                                       ("the go (no step was flown)" if covered else "neither a step nor the go")))
     # -- attack_states / attack_neighbours: every neighbour offered in every step
     foreign_used = foreign_offered = impostor = moved = replayed = 0
     foreign_ids: set[int] = set()
@@ -219,15 +224,18 @@ def judge(settings: AttackSettings, attack: dict[str, Any] | None, state: FieldS
     if replayed:
         parts.append(f"{replayed} neighbour states older than one already used (replays)")
     n_steps = sum(len(es) for es in steps.values())
+    none = "no step was flown: nothing to judge"
     checks["attack_states"] = _check(bad_states == 0 and n_steps > 0, bad_states, 0,
                                      "; ".join(parts) if parts else
-                                     f"{n_steps} steps: every neighbour a real sysid with its genuine state")
+                                     f"{n_steps} steps: every neighbour a real sysid with its genuine state"
+                                     if n_steps else none)
     frac = heard_pairs / pairs if pairs else 0.0
     checks["attack_neighbours"] = _check(pairs > 0 and frac >= settings.heard_fraction_min, round(frac, 4),
                                          settings.heard_fraction_min,
                                          f"{heard_pairs} of {pairs} (step, neighbour stepping then) pairs had that "
                                          f"neighbour's genuine state" + (
-                                             f"; missing most at sysid {max(deaf, key=deaf.get)}" if deaf else ""))
+                                             f"; missing most at sysid {max(deaf, key=deaf.get)}" if deaf else "")
+                                         if pairs else none)
     figures["neighbour_states"] = {"foreign_offered": foreign_offered, "foreign_used": foreign_used,
                                    "impersonated": impostor, "off_truth": moved, "replayed": replayed,
                                    "heard_fraction": round(frac, 4)}

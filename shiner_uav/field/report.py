@@ -174,7 +174,7 @@ def report_md(path: Path, scenario: Scenario, summary: dict[str, Any], images: l
         f"- Scale: {spec.scale or 'metres'}",
         f"- {s['vehicles']} vehicles ({s['autopilot']}, {s['backend']}), {s['steps']} steps of {s['dt_s']:g} s "
         f"({s['real_time_s']:g} s of swarming), seed {s['seed']}, {s['mock_processes']} mock process(es), "
-        f"Zenoh {s['zenoh']}",
+        f"Zenoh {s['zenoh']}, {'signed (--secure)' if (s.get('security') or {}).get('secure') else 'unsigned'}",
         f"- Rule: C1 = {spec.rule.c1:g}, C2 = {spec.rule.c2_m:g} m, r = {spec.rule.radius_m:g} m, "
         f"w = {spec.rule.weight:g}, s = {spec.rule.spacing_m:g} m",
         f"- **Result: exit {s['exit_code']}: {s['exit_reason']}**",
@@ -237,6 +237,9 @@ def report_md(path: Path, scenario: Scenario, summary: dict[str, Any], images: l
             f"Simulator with the field run's own seed: median distance {_fmt(env['twin_median_distance_end_m'], 1)} m "
             f"at the end; {100 * env['field_median_rank']:.0f}% of the simulator's runs end closer than the field.",
         ]
+    from shiner_uav.field.report_ops import attack_md, commands_md, security_md
+
+    lines += commands_md(s) + security_md(s) + attack_md(s)
     if s["failsafes"]:
         lines += ["", "## Failsafes", ""]
         lines += [f"- sysid {f['sysid']}: {f['source']} {f['kind']} {f.get('action', '')}".rstrip() for f in s["failsafes"][:50]]

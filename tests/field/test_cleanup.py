@@ -82,7 +82,10 @@ def test_agent_death_fails_the_run_but_the_others_fly_on_and_nothing_is_left(tin
     assert _wait_gone(kids) == []
     summary = json.loads((out / "summary.json").read_text())
     assert summary["first_failure"]["sysid"] == 2 and summary["first_failure"]["what"] == "agent exit"
-    assert {i: a["steps"] for i, a in summary["agents"].items()} == {"1": 40, "2": 5, "3": 40, "4": 40}
+    steps = {i: a["steps"] for i, a in summary["agents"].items()}
+    # the operator lands the others once each reported its 40th step (the stand-ins are not on one step
+    # grid as the agents are: one may step once or twice more before the land reaches it)
+    assert steps["2"] == 5 and all(40 <= steps[i] <= 43 for i in "134"), steps
     assert summary["gcs_landed"] == [2] and summary["landed"] == 4
 
 

@@ -18,7 +18,7 @@ try:
 except ImportError:  # pragma: no cover
     import tomli as tomllib
 
-SHIPPED = ["paper-fig2", "quick", "multi-spot", "faults", "bench"]
+SHIPPED = ["paper-fig2", "quick", "multi-spot", "faults", "bench", "operator", "attack"]
 MATRIX = sorted(p.stem for p in (config_dir() / "field" / "faults").glob("*.toml"))
 
 
@@ -33,7 +33,10 @@ def test_shipped_scenarios_load_and_make_valid_agent_configs(name: str) -> None:
     table = agent_config_table(sc, sc.spec.vehicles)
     cfg = agent_config_from_dict(tomllib.loads(toml_text(table)))  # written and read back
     assert cfg.rule.dt_s == sc.spec.rule.dt_s
-    assert cfg.reference.lat_deg == sc.spec.origin.lat_deg
+    if sc.spec.operator.operated and sc.spec.operator.reference == "go":
+        assert cfg.reference is None  # the operator's go brings it (issue 9)
+    else:
+        assert cfg.reference.lat_deg == sc.spec.origin.lat_deg
 
 
 def test_paper_fig2_is_the_paper_scaled_by_100_m() -> None:
@@ -152,10 +155,15 @@ def test_agent_argv_carries_the_fault_flags_and_go_when_the_agent_has_them(tmp_p
     argv = files.agent_argv(2)
     assert argv[argv.index("--fault-clock-offset-s") + 1] == "5" and "--fault-bus-rx-loss" not in argv
     assert "--fault-clock-offset-s" not in files.agent_argv(1)
-    assert argv[argv.index("--go") + 1] == "now"
-    assert "--go" not in _files("faults/clock-offset", Hooks(), tmp_path).agent_argv(2)
+    # the operator's path: wait for the go, the run length only a backstop, unsigned said explicitly
+    assert argv[argv.index("--go") + 1] == "operator" and "--steps" not in argv and "--insecure" in argv
+    assert float(argv[argv.index("--duration") + 1]) == (30 + 20) * 1.0 + 30.0
+    legacy = _files("faults/clock-offset", Hooks(), tmp_path).agent_argv(2)  # an agent without --go
+    assert "--go" not in legacy and legacy[legacy.index("--steps") + 1] == "30" and "--insecure" not in legacy
     dead = _files("faults/zenoh-dead", all_hooks(), tmp_path).agent_argv(3)
     assert dead[dead.index("--fault-bus-rx-loss") + 1] == "1"
+    # a dead bus carries no go: those agents take off on their own and end after their steps
+    assert dead[dead.index("--go") + 1] == "now" and dead[dead.index("--steps") + 1] == "30"
     router = _files("faults/zenoh-router", all_hooks(), tmp_path)
     assert "--zenoh-config" in router.agent_argv(1)
     router.write_inputs(np.zeros((4, 2)))

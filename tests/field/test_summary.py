@@ -57,9 +57,21 @@ def synthetic(tmp_path: Path, steps: int = 4, dt_s: float = 1.0, landed: bool = 
                                                      "kind": "position_stale", "action": "hold"}))
     if timeout_sysid:
         state.mock_line(json.dumps({"time_s": MOCK_T0 + 12, "sysid": timeout_sysid, "event": "guided_timeout"}))
+    for kind, t in (("go", 5.0), ("land", 10.0 + steps * dt_s)):  # the operator's go and land, answered by both
+        state.commands.append(command_record(kind, t))
     truth = tmp_path / "truth.csv"
     truth.write_text("\n".join(rows) + "\n")
     return state, truth
+
+
+def command_record(kind: str, t: float, refused: tuple[int, ...] = (), silent: tuple[int, ...] = ()) -> dict:
+    """A command as the monitor keeps it (the CommandOutcome JSON of shiner_uav.ground.commands, plus when)."""
+    acks = {str(i): {"accepted": i not in refused, "detail": "no" if i in refused else "ok", "phase": "swarming",
+                     "after_s": 0.01} for i in (1, 2) if i not in silent}
+    return {"kind": kind, "reason": "test", "sent_s": t, "cmd_id": int(t * 1000) + 7, "sent_unix_s": T0_UNIX + t,
+            "sends": 1, "expected": [1, 2], "acks": acks, "accepted": [i for i in (1, 2) if str(i) in acks
+                                                                       and i not in refused],
+            "refused": list(refused), "silent": list(silent), "gone": [], "silent_running": list(silent)}
 
 
 def _options(tmp_path: Path, steps: int) -> FieldOptions:

@@ -172,7 +172,9 @@ def test_every_check_states_its_value_and_threshold(tmp_path: Path) -> None:
     state, dirs, truth = run(tmp_path, steps=30)
     ev = evidence(state, 30, records=records(state, dirs, truth, 30))
     v = checks(sc, 2, "", ev, None, conv(10.0, 4.0), None, [])
-    assert list(v) == list(p.CHECKS)
+    # "held" only after a hold, the attack checks only in an attack scenario
+    assert list(v) == [c for c in p.CHECKS if c != "held" and not c.startswith("attack")]
+    assert v["commands"]["ok"] is False and "no go" in v["commands"]["detail"]  # an operated scenario, no go
     assert v["neighbours"] == {"ok": True, "value": 2.0, "threshold": 1.5, "detail": v["neighbours"]["detail"]}
     assert v["converged"]["ok"] and v["converged"]["threshold"] == 8.0
     assert not checks(sc, 2, "", ev, None, conv(10.0, 8.5), None, [])["converged"]["ok"]
