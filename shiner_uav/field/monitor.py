@@ -32,7 +32,8 @@ from typing import Any
 
 from shiner_uav.field.decisions import (Decision, Failure, GcsLand, KillAll, Mark, Note, ProvisionSigning,
                                         SpawnAgent, SpawnAttacker, SpawnMocks, SpawnRouter, StopAgents, StopWorld)
-from shiner_uav.field.operator import GroundOperator, SendCommand, command_line
+from shiner_uav.field.monitor_ground import GroundPhases
+from shiner_uav.field.operator import GroundOperator, SendCommand
 from shiner_uav.field.output import ids_text
 from shiner_uav.field.records import END_PHASES, START_PHASES, SWARM_PHASES, FieldState
 from shiner_uav.field.scenario import FieldTimeouts
@@ -45,7 +46,7 @@ LANDING_MODES = frozenset({"LAND", "RTL", "SMART_RTL", "AUTO_RTL"})
 
 
 @dataclass
-class FlightMonitor:
+class FlightMonitor(GroundPhases):
     """One run's monitor; see the module docstring. Feed it, execute what it returns."""
 
     state: FieldState
@@ -168,23 +169,6 @@ class FlightMonitor:
         self.gcs_result[sysid] = accepted
         return [Note(f"GCS: NAV_LAND to vehicle {sysid} {'accepted' if accepted else 'not accepted'}")]
 
-    def signing_done(self, ok: bool, detail: str, now_s: float) -> list[Decision]:
-        """Every vehicle's MAVLink signing key was (ok) or was not provisioned."""
-        out: list[Decision] = [Note(f"MAVLink signing: {detail}")]
-        if ok:
-            self._signed = True
-        else:
-            self._abort(now_s, 0, "signing", f"MAVLink signing not provisioned: {detail}", out)
-        return out + self.tick(now_s)
-
-    def command_done(self, d: SendCommand, sent_s: float, outcome: dict[str, Any], now_s: float) -> list[Decision]:
-        """The answers to a command are in (`outcome`: CommandOutcome.to_json())."""
-        assert self.operator is not None
-        record = self.operator.done(d, sent_s - self._start_s, outcome, {
-            i: t - self._start_s for i, t in self._exit_at.items()})
-        self.state.commands.append(record)
-        return [Note(command_line(record))] + self.tick(now_s)
-
     def world_stopped(self, now_s: float) -> None:
         """The mocks and the router are gone: the run is over."""
         self.phase = "done"
@@ -233,13 +217,6 @@ class FlightMonitor:
             self._enter("starting agents", now_s)
             self._tick_agents(now_s, out)
 
-    def _tick_signing(self, now_s: float, out: list[Decision]) -> None:
-        if self.abort_reason:
-            self._stop_world(out, self.abort_reason)
-        elif self._signed:
-            self._mark("signing_provisioned", now_s, out)
-            self._after_mocks(now_s, out)
-
     def _tick_router(self, now_s: float, out: list[Decision]) -> None:
         if self.abort_reason:
             self._stop_world(out, self.abort_reason)
@@ -268,32 +245,6 @@ class FlightMonitor:
             self._enter("waiting for go", now_s)
             self._tick_go(now_s, out)
         else:
-            self._enter("taking off", now_s)
-
-    def _tick_go(self, now_s: float, out: list[Decision]) -> None:
-        """Every running agent waits for the go on the ground: (the attacker, then) the go."""
-        assert self.operator is not None
-        if self.abort_reason:
-            self._enter_stopping_agents(now_s, out)
-            return
-        live = self.live()
-        if self.attack and not self._attacker and live and len(self.operator.waiting(self.state, live)) == len(live):
-            self._attacker = True
-            out.append(SpawnAttacker())
-        go = self.operator.go(now_s, self.state, live)
-        if go is None and now_s - self._since > self.timeouts.takeoff_s:
-            slow = [i for i in live if i not in self.operator.waiting(self.state, live)]
-            if slow:
-                self._fail(now_s, slow[0], "take-off timeout",
-                           f"take-off timeout: {len(slow)} vehicle(s) not waiting for the go after "
-                           f"{self.timeouts.takeoff_s:g} s (sysid {ids_text(slow)})", out)
-                self._stop(slow, "take-off timeout", out)
-            go = self.operator.go_partial(now_s, self.state, live, "the others waited for the go "
-                                          f"{self.timeouts.takeoff_s:g} s")
-            self._since = now_s
-        if go is not None:
-            out.append(go)
-            self._mark("go", now_s, out)
             self._enter("taking off", now_s)
 
     def _airborne(self, sysid: int) -> bool:
