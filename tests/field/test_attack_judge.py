@@ -170,7 +170,7 @@ def test_the_attacker_is_started_without_any_key_for_the_whole_flight() -> None:
     settings = sc.spec.attack
     assert settings is not None and settings.flood_rate_hz == 10_000
     duration = settings.duration_s(sc.spec, sc.spec.steps)
-    assert duration == 5.0 + settings.takeoff_s + 20 * 1.0 + settings.tail_s
+    assert duration == 5.0 + settings.takeoff_s + 20 * 1.0 + 5.0 + settings.tail_s  # go lead, steps, the hold
     argv = attacker_argv("python", settings, "s", duration, Path("a.json"), None)
     assert argv[:3] == ["python", "-m", "shiner_uav.bus.attack"] and "--keyring" not in argv
     assert argv[argv.index("--flood-rate") + 1] == "10000"
