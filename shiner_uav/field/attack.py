@@ -79,12 +79,13 @@ class AttackSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
 
 
 def attacker_argv(python: str, settings: AttackSettings, swarm: str, duration_s: float, out: Path,
-                  zenoh_config: str | None) -> list[str]:
-    """The hostile process's command line (no keyring: it holds no key)."""
+                  zenoh_config: str | None, wait_s: float = 30.0) -> list[str]:
+    """The hostile process's command line (no keyring: it holds no key). `wait_s`: how long it listens
+    for the swarm before it attacks anyway, blind (as when TLS keeps it out)."""
     argv = [python, "-m", "shiner_uav.bus.attack", "--swarm", swarm, "--duration", f"{duration_s:g}",
             "--flood-rate", f"{settings.flood_rate_hz:g}", "--phantom-base", str(settings.phantom_base),
-            "--phantom-offset-m", f"{settings.phantom_offset_m:g}", "--wait", "120", "--seed", str(settings.seed),
-            "--out", str(out)]
+            "--phantom-offset-m", f"{settings.phantom_offset_m:g}", "--wait", f"{wait_s:g}",
+            "--seed", str(settings.seed), "--out", str(out)]
     if zenoh_config:
         argv += ["--zenoh-config", zenoh_config]
     return argv
@@ -140,8 +141,10 @@ def _truth_at(truth: Truth, sysid: int, t_unix: float) -> tuple[float, float] | 
 
 
 def judge(settings: AttackSettings, attack: dict[str, Any] | None, state: FieldState, truth: Truth | None,
-          record_dirs: dict[int, Path], dt_s: float) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
-    """(the four attack checks, the attack's figures for summary.json); see the module docstring."""
+          record_dirs: dict[int, Path], dt_s: float, tls: bool = False) -> tuple[dict[str, dict[str, Any]],
+                                                                                 dict[str, Any]]:
+    """(the four attack checks, the attack's figures for summary.json); see the module docstring.
+    `tls`: the swarm was on TLS + mTLS + ACL: the attacker must not have heard it at all."""
     real = set(state.sysids)
     steps = {i: read_steps(d / f"sysid-{i}.jsonl")[1] for i, d in record_dirs.items()}
     times = {i: [float(e.get("unix_s", math.nan)) for e in es] for i, es in steps.items()}
@@ -164,14 +167,28 @@ def judge(settings: AttackSettings, attack: dict[str, Any] | None, state: FieldS
                         "phantom_sysids": attack.get("phantom_sysids", []),
                         "impersonated_sysids": attack.get("impersonated_sysids", []),
                         "flood_rate_achieved_per_s": attack.get("flood_rate_achieved_per_s"),
-                        "window_unix_s": [start, end], "steps_covered_fraction": round(covered, 4)})
-        ok = sent > 0 and real <= heard and covered >= settings.covered_fraction_min
-        checks["attacked"] = _check(ok, round(covered, 3), settings.covered_fraction_min,
-                                    f"{sent} messages sent over {end - start:.1f} s (flood "
-                                    f"{attack.get('flood_rate_achieved_per_s')}/s), heard sysid "
-                                    f"{sorted(heard) or 'none'} of {sorted(real)}, window covered "
-                                    + (f"{100 * covered:.0f}% of the steps" if all_t else
-                                       ("the go (no step was flown)" if covered else "neither a step nor the go")))
+                        "window_unix_s": [start, end], "steps_covered_fraction": round(covered, 4),
+                        "heard_sysids": sorted(heard)})
+        ok = sent > 0 and covered >= settings.covered_fraction_min and (not heard if tls else real <= heard)
+        if tls:
+            checks["attacked"] = _check(ok, sorted(heard), [], (
+                f"the transport kept it out: {sent} messages sent blind over {end - start:.1f} s, it heard none "
+                "of the swarm (TLS + mTLS + ACL)") if not heard else
+                f"it heard sysid {sorted(heard)} through TLS + mTLS + ACL")
+        else:
+            checks["attacked"] = _check(ok, round(covered, 3), settings.covered_fraction_min,
+                                        f"{sent} messages sent over {end - start:.1f} s (flood "
+                                        f"{attack.get('flood_rate_achieved_per_s')}/s), heard sysid "
+                                        f"{sorted(heard) or 'none'} of {sorted(real)}, window covered "
+                                        + (f"{100 * covered:.0f}% of the steps" if all_t else
+                                           ("the go (no step was flown)" if covered else "neither a step nor the go")))
+    return _finish(settings, checks, figures, state, steps, times, real, truth, dt_s)
+
+
+def _finish(settings: AttackSettings, checks: dict[str, dict[str, Any]], figures: dict[str, Any], state: FieldState,
+            steps: dict[int, list[dict[str, Any]]], times: dict[int, list[float]], real: set[int],
+            truth: Truth | None, dt_s: float) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
+    """The checks of the flight records and the commands."""
     # -- attack_states / attack_neighbours: every neighbour offered in every step
     foreign_used = foreign_offered = impostor = moved = replayed = 0
     foreign_ids: set[int] = set()

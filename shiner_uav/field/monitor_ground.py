@@ -35,6 +35,13 @@ class GroundPhases:
         self.state.commands.append(record)
         return [Note(command_line(record))] + self.tick(now_s)
 
+    def operations_failed(self, what: str, detail: str, now_s: float) -> list[Decision]:
+        """Something the orchestrator had to do for the operator failed (its ground station would not
+        open, a command could not be sent): the flight ends early, as it would for the operator."""
+        out: list[Decision] = []
+        self._abort(now_s, 0, what, detail, out)
+        return out + self.tick(now_s)
+
     def _tick_signing(self, now_s: float, out: list[Decision]) -> None:
         if self.abort_reason:
             self._stop_world(out, self.abort_reason)

@@ -28,18 +28,35 @@ class Operations:
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
 
-    def _open_station(self) -> None:
-        """The ground station, once, before the first agent starts (its router, or its TLS peers, are up)."""
-        if self.station is None and self.files.operated:
+    async def _open_station(self) -> bool:
+        """The ground station, once, before the first agent starts (its router, or its TLS peers, are up);
+        False (the flight aborted) if it cannot be opened."""
+        from shiner_uav.bus.base import BusError
+        from shiner_uav.keys.keyring import KeyringError
+
+        if self.station is not None or not self.files.operated:
+            return True
+        try:
             self.station = FieldStation(self.files.swarm, self.security.ground_security() if self.security else None,
                                         self.files.station_zenoh_config(), self.state.acks_heard)
+        except (BusError, KeyringError) as exc:
+            await self._do(self.monitor.operations_failed("ground station", f"ground station not opened: {exc}",
+                                                          time.monotonic()))
+            return False
+        return True
 
     async def _send_command(self, d: SendCommand) -> None:
+        from shiner_uav.bus.base import BusError
+
         assert self.station is not None
         op = self.sc.spec.operator
         sent = time.monotonic()
         self._note(f"operator: sending {d.kind} to sysid {', '.join(map(str, d.expected))} ({d.reason})")
-        outcome = await self.station.send(d, op.timeout_s, op.resend_s)
+        try:
+            outcome = await self.station.send(d, op.timeout_s, op.resend_s)
+        except (BusError, ValueError) as exc:
+            await self._do(self.monitor.operations_failed("command", f"{d.kind} not sent: {exc}", time.monotonic()))
+            return
         await self._do(self.monitor.command_done(d, sent, outcome, time.monotonic()))
         self._wake.set()
 
@@ -56,8 +73,9 @@ class Operations:
         assert spec.attack is not None
         duration = spec.attack.duration_s(spec, self.opts.steps)
         zenoh_cfg = str(self.opts.out / "zenoh-client.json5") if self.files.zenoh == "router" else None
+        # no TLS profile for it: it has no certificate (with --tls it cannot even reach the swarm)
         argv = attacker_argv(self.opts.python, spec.attack, self.files.swarm, duration, self.opts.out / "attack.json",
-                             zenoh_cfg)
+                             zenoh_cfg, wait_s=spec.operator.go_after_s + spec.attack.takeoff_s)
         self.attacker = await self.sup.spawn("attacker", argv, log_path=self.opts.out / "attacker.log",
                                              stderr_path=self.opts.out / "attacker.stderr.log")
         self.res.add(self.attacker, "attacker")

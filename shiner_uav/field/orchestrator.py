@@ -239,8 +239,8 @@ class Orchestrator(Operations):
             elif isinstance(d, m.SpawnRouter):
                 await self._spawn_router()
             elif isinstance(d, m.SpawnAgent):
-                self._open_station()
-                await self._spawn_agent(d.sysid)
+                if await self._open_station():
+                    await self._spawn_agent(d.sysid)
             elif isinstance(d, m.ProvisionSigning):
                 self._spawn_task(self._provision())
             elif isinstance(d, m.SpawnAttacker):

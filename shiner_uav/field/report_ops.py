@@ -88,10 +88,15 @@ def attack_md(s: dict[str, Any]) -> list[str]:
         head = ("**Signatures off (no `--secure`): this run shows the damage an attacker on the network does.** "
                 + ("; ".join(f"{k}: {checks[k]['detail']}" for k in failed) if failed else
                    "It achieved nothing this time (the checks passed)."))
-    lines = ["", "## Attack", "", head, "",
-             "The attacker ran on the plain (non-TLS) Zenoh transport so that its messages reach the signature layer; "
-             "on the TLS + mTLS + ACL profiles (`shiner-uav keys zenoh-config`) a host without a swarm certificate "
-             "cannot open a session at all (tests/keys/test_zenoh_tls_acl.py).", ""]
+    if "TLS" in str((s.get("security") or {}).get("zenoh", "")):
+        where = ("The swarm ran on the TLS + mTLS + ACL profiles (`--tls`, `shiner-uav keys zenoh-config`): the "
+                 "attacker, with no certificate from the swarm's CA, could not open a session with any of it "
+                 f"(it heard sysid {a.get('heard_sysids') or 'none'}) and attacked blind.")
+    else:
+        where = ("The attacker ran on the plain (non-TLS) Zenoh transport so that its messages reach the signature "
+                 "layer; on the TLS + mTLS + ACL profiles (`--tls`, `shiner-uav keys zenoh-config`) a host without a "
+                 "swarm certificate cannot open a session at all (tests/keys/test_zenoh_tls_acl.py).")
+    lines = ["", "## Attack", "", head, "", where, ""]
     sent = a.get("sent") or {}
     if sent:
         lines += [f"Sent {a.get('sent_total', 0)} messages; flood {a.get('flood_rate_achieved_per_s')} messages/s "

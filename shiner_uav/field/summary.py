@@ -37,7 +37,7 @@ def build_summary(scenario: Scenario, opts: FieldOptions, result: RunResult, tru
         from shiner_uav.field.attack import judge, load_attack
 
         attack_checks, attack = judge(spec.attack, load_attack(opts.out / "attack.json"), state, truth,
-                                      result.record_dirs, spec.rule.dt_s)
+                                      result.record_dirs, spec.rule.dt_s, tls=opts.tls)
         attack["secure"] = result.security.get("secure", False)
     verdict = checks(scenario, opts.vehicles, result.abort_reason, evidence, truth, conv, env, result.killed,
                      attack_checks)

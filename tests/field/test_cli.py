@@ -20,6 +20,9 @@ from shiner_uav.field.records import FieldState
     (["--base-port", "80"], "--base-port"),
     (["--scenario", "faults", "--vehicles", "4"], "faults name a vehicle"),
     (["--scenario", "quick", "--vehicles", "5000"], "do not fit"),
+    (["--tls"], "--tls needs --secure"),
+    (["--secure", "--tls", "--zenoh", "router"], "not with a Zenoh router"),
+    (["--scenario", "faults/zenoh-router", "--secure", "--tls"], "not with a Zenoh router"),
 ])
 def test_bad_flags_are_one_line_errors(argv: list[str], needle: str, capsys: pytest.CaptureFixture[str],
                                        tmp_path: Path) -> None:

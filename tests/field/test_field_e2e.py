@@ -30,7 +30,8 @@ def test_quick_scenario_flies_lands_and_converges(tmp_path: Path) -> None:
     assert summary["median_distance_end_m"] < summary["median_distance_start_m"]
     assert summary["exit_reason"].startswith("ok")
     assert set(summary["verdict"]) == {"completed", "landed", "failsafes", "neighbours", "converged", "deadlines",
-                                       "records", "expected"}
+                                       "records", "expected", "commands"}  # the go and the land went through the ground station
+    assert summary["verdict"]["commands"]["ok"]
     assert all(c["ok"] for c in summary["verdict"].values()), summary["verdict"]
     assert summary["verdict"]["neighbours"]["threshold"] == 3.5
     lo, hi = summary["verdict"]["converged"]["threshold"]
