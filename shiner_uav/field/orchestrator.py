@@ -3,7 +3,8 @@
 The parts, one job each: the run's files and command lines (runfiles.py), the
 process supervisor that nothing outlives (procs.py), the flight monitor that
 decides (monitor.py, sans-IO), the fault injector that plays the fault plan
-(injector.py, sans-IO), the ground station (gcs.py). This module only wires
+(injector.py, sans-IO), the operator's ground station (ground.py), MAVLink signing
+(security.py), the pilot's GCS link (gcs.py), carried out by operations.py. This module only wires
 them: every tick (TICK_S, or at once on an agent's step, exit or failsafe) it
 reads the mocks' event files, reaps exited processes, asks the injector and the
 monitor, and executes their decisions. Signals (SIGINT, SIGTERM, SIGHUP) go to
@@ -26,13 +27,17 @@ import numpy as np
 
 from shiner_uav.field import monitor as m
 from shiner_uav.field.hooks import Hooks, probe
+from shiner_uav.field.ground import FieldStation
+from shiner_uav.field.operations import Operations
 from shiner_uav.field.injector import FaultInjector, Fired
+from shiner_uav.field.operator import GroundOperator, SendCommand
 from shiner_uav.field.procs import Child, Supervisor
 from shiner_uav.field.progress import Progress, snapshot
 from shiner_uav.field.records import FieldState
 from shiner_uav.field.resources import ResourceMonitor
 from shiner_uav.field.runfiles import RunFiles, free_port_block, free_tcp_port
 from shiner_uav.field.scenario import Scenario
+from shiner_uav.field.security import RunSecurity
 
 READY_PREFIX = "mock-vehicle: ready"
 TICK_S = 0.25
@@ -67,6 +72,8 @@ class FieldOptions:
     mock_cmd: list[str] | None = None  # replaces `python -c <mock-vehicle main>` (tests use stand-ins)
     agent_cmd: list[str] | None = None  # replaces `python -c <shiner-uav main> agent`
     hooks: Hooks | None = None  # what the mock and agent accept (None: ask the installed ones)
+    secure: bool = False  # a keyring per run, Zenoh signed, MAVLink signed (shiner_uav.field.security)
+    tls: bool = False  # with secure: Zenoh over TLS + mTLS + ACL too
 
 
 @dataclass
@@ -89,9 +96,11 @@ class RunResult:
     injections: list[Fired] = field(default_factory=list)
     record_dirs: dict[int, Path] = field(default_factory=dict)
     zenoh: str = "peer"
+    security: dict[str, Any] = field(default_factory=lambda: {"secure": False})
+    station: dict[str, int] = field(default_factory=dict)  # the ground station's bus counters
 
 
-class Orchestrator:
+class Orchestrator(Operations):
     """One field run. Create, then `await run(progress)`; the RunResult says what happened."""
 
     def __init__(self, scenario: Scenario, opts: FieldOptions) -> None:
@@ -112,8 +121,15 @@ class Orchestrator:
             self.state.notes.append(f"the mock has no MOCK_BOOT_SCALE: boot_scale {spec.mock.boot_scale:g} not "
                                     "applied (its own boot timeline runs)")
         exits = {i: set(e.codes) for i, e in spec.exits().items()}
+        o = spec.origin
+        operator = GroundOperator(spec.operator, opts.steps, (o.lat_deg, o.lon_deg, o.alt_m)) \
+            if self.files.operated else None
         self.monitor = m.FlightMonitor(self.state, spec.timeouts, spec.rule.dt_s, len(self.files.mock_ranges()),
-                                       router=zenoh == "router", expected_exits=exits)
+                                       router=zenoh == "router", expected_exits=exits, operator=operator,
+                                       signing=opts.secure, attack=spec.attack is not None and operator is not None)
+        self.station: FieldStation | None = None
+        self.security: RunSecurity | None = None
+        self.attacker: Child | None = None
         self.injector = FaultInjector(list(spec.faults.inject))
         self.sup = Supervisor(grace_s=spec.timeouts.grace_s)
         self.res = ResourceMonitor()
@@ -135,6 +151,7 @@ class Orchestrator:
         self._reported: set[str] = set()
         self._tasks: set[asyncio.Task[Any]] = set()
         self._t0 = 0.0
+        self._attack_end = 0.0
 
     # -- the loop --------------------------------------------------------------------------------
     async def run(self, progress: Progress) -> RunResult:
@@ -142,6 +159,11 @@ class Orchestrator:
         installed = self._install_signals()
         self._t0 = time.monotonic()
         try:
+            if self.opts.secure:
+                self.security = RunSecurity.create(self.opts.out / "keys", self.files.swarm, self.files.sysids,
+                                                   tls=self.opts.tls)
+                self.files.security = self.security
+                self.result.security = self.security.summary()
             self.files.write_inputs(self.spawn)
             await self._do(self.monitor.start(self._t0, time.time()))
             self.injector.unix_offset_s = time.time() - self._t0
@@ -159,6 +181,11 @@ class Orchestrator:
             for sig in installed:
                 asyncio.get_running_loop().remove_signal_handler(sig)
             self.sup.close()
+            if self.station is not None:
+                self.result.station = self.station.counters()
+                self.station.close()
+            if self.security is not None:
+                self.result.security = self.security.summary()
             self._finish_result()
             self.state.phase = "done"
             progress.update(snapshot(self.state, self.darkest))
@@ -212,7 +239,14 @@ class Orchestrator:
             elif isinstance(d, m.SpawnRouter):
                 await self._spawn_router()
             elif isinstance(d, m.SpawnAgent):
-                await self._spawn_agent(d.sysid)
+                if await self._open_station():
+                    await self._spawn_agent(d.sysid)
+            elif isinstance(d, m.ProvisionSigning):
+                self._spawn_task(self._provision())
+            elif isinstance(d, m.SpawnAttacker):
+                await self._spawn_attacker()
+            elif isinstance(d, SendCommand):
+                self._spawn_task(self._send_command(d))
             elif isinstance(d, m.GcsLand):
                 self._gcs(d.sysid, f"landing vehicle {d.sysid} over its GCS link ({d.reason})", pilot=False)
             elif isinstance(d, m.StopAgents):
@@ -280,61 +314,10 @@ class Orchestrator:
                 self._wake.set()
         return sink
 
-    async def _inject(self, fired: Fired) -> None:
-        what = f"fault: {fired.action}" + (f" on vehicle {fired.sysid}" if fired.sysid else "") + (
-            f" at step {fired.step}" if fired.step is not None else "")
-        if fired.action == "agent_kill":
-            child = self.agents.get(fired.sysid)
-            if child is not None and child.returncode is None:
-                self.monitor.agent_killed(fired.sysid)
-                self.sup.kill(child)
-                self.result.killed.append(fired.sysid)
-                self._note(f"{what}: SIGKILLed agent {fired.sysid}")
-            else:
-                self._note(f"{what}: agent {fired.sysid} not running")
-        elif fired.action == "set_mode":
-            self._gcs(fired.sysid, f"{what}: a pilot switches vehicle {fired.sysid} to {fired.mode}",
-                      mode=fired.mode, pilot=True)
-        elif fired.action == "gcs_land":
-            self.monitor.pilot_landed(fired.sysid, "a pilot landed it")
-            self._gcs(fired.sysid, f"{what}: a pilot lands vehicle {fired.sysid}", pilot=True)
-        elif fired.action == "router_kill":
-            live = [r for r in self.routers if r.returncode is None]
-            for router in live:
-                self.sup.kill(router)
-            self._note(f"{what}: SIGKILLed the Zenoh router" if live else f"{what}: no router running")
-        elif fired.action == "router_start":
-            await self._spawn_router()
-            self._note(f"{what}: Zenoh router started again")
-        self.result.injections.append(fired)
-
-    def _gcs(self, sysid: int, text: str, mode: str = "", pilot: bool = False) -> None:
-        """A ground-station command in a thread: NAV_LAND, or DO_SET_MODE `mode`."""
-        from shiner_uav.field.gcs import command_land, command_mode
-
-        connect = self.files.gcs_connect(sysid)
-        self._note(text)
-
-        async def send() -> None:
-            if mode:
-                ok = await asyncio.to_thread(command_mode, connect, sysid, self.opts.autopilot, mode)
-                self._note(f"GCS: DO_SET_MODE {mode} to vehicle {sysid} {'accepted' if ok else 'not accepted'}")
-                return
-            ok = await asyncio.to_thread(command_land, connect, sysid)
-            if ok:
-                self.result.gcs_landed.append(sysid)
-            if pilot:
-                self._note(f"GCS: NAV_LAND to vehicle {sysid} {'accepted' if ok else 'not accepted'}")
-            else:
-                await self._do(self.monitor.gcs_done(sysid, ok))
-
-        task = asyncio.create_task(send())
-        self._tasks.add(task)
-        task.add_done_callback(self._tasks.discard)
-
     async def _stop_world(self) -> None:
         """Stop the mocks and the router (agents still running too), then the run is over."""
         grace = 0.5 if self.monitor.signals >= 2 else self.sc.spec.timeouts.grace_s
+        await self._attacker_done()
         await self.sup.stop_all(lambda c: c.returncode is None and c not in self.agents.values(), grace_s=grace)
         await self.sup.stop_all(lambda c: c.returncode is None, grace_s=1.0)
         self._poll_events()
