@@ -1,8 +1,10 @@
 """The exchange between drones and the ground: wire format, keys, signatures, buses.
 
 `keyexpr`, `wire`, `messages`, `envelope`, `clocks` and `neighbours` are pure (no zenoh, no
-asyncio); `security` adds Ed25519 (cryptography); only `zenoh_bus` imports zenoh, and only
-when a Zenoh bus is opened. `endpoints` has the typed API of the agent and the ground station.
+asyncio); `security` adds Ed25519 (cryptography); only `zenoh_bus` / `zenoh_session` import
+zenoh, and only when a Zenoh bus is opened. `endpoints` has the typed API of the agent and the
+ground station. `cells` / `routing`: the spatially partitioned state keys (issue 12);
+`open_session`: one Zenoh session shared by many agents of a process (host mode).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import time
 from typing import Any, Callable
 
 from shiner_uav.bus.base import Bus, BusError, Callback
+from shiner_uav.bus.cells import CellGrid, cell_grid
 from shiner_uav.bus.memory import MemoryBus, MemoryNetwork
 from shiner_uav.bus.neighbours import Neighbour, NeighbourTable
 from shiner_uav.bus.security import BusSecurity, warn_insecure
@@ -33,7 +36,7 @@ __all__ = [
     "Bus", "BusError", "Callback", "MemoryBus", "MemoryNetwork", "Neighbour", "NeighbourTable",
     "MAX_PAYLOAD_BYTES", "WIRE_VERSION", "FlightState", "StateMessage", "WireError", "WireLimits",
     "decode_state", "encode_state", "state_key", "state_wildcard", "sysid_from_key",
-    "validate_swarm", "open_bus", "BusSecurity",
+    "validate_swarm", "open_bus", "open_session", "BusSecurity", "CellGrid", "cell_grid",
 ]
 
 
@@ -50,6 +53,8 @@ def open_bus(
     seed: int = 0,
     now_s: Callable[[], float] = time.monotonic,
     unix_s: Callable[[], float] = time.time,
+    cells: CellGrid | None = None,
+    session: Any = None,
 ) -> Bus:
     """Open a bus endpoint for `sysid` (None: a ground station).
 
@@ -60,15 +65,24 @@ def open_bus(
     `BusSecurity.insecure()` keeps unsigned messages and logs a loud warning. `rx_loss`:
     probability of dropping each received payload, seeded by `seed` (a test fault).
     `now_s` / `unix_s`: the receiver's clocks for verification (fake-clock tests).
+    `cells`: the cell scheme's grid (`cell_grid(cell_m, radius_m, margin_m)`; None, or
+    cell_m = 0, keeps today's all-to-all ``state/<sysid>``); then call
+    ``bus.set_position(north_m, east_m)`` before each publish. `session`: a shared
+    ZenohSession of this process (`open_session`, host mode) instead of a private session
+    (then no config_path; kind "zenoh" only).
     """
     if kind == "zenoh":
         from shiner_uav.bus.zenoh_bus import ZenohBus
 
-        raw: Bus = ZenohBus(swarm, sysid, config_path, loop, rx_loss=rx_loss, seed=seed)
+        raw: Bus = ZenohBus(swarm, sysid, config_path, loop, rx_loss=rx_loss, seed=seed,
+                            cells=None if security is not None and security.secure else cells, session=session)
     elif kind == "memory":
         if network is None:
             raise BusError("a memory bus needs network=MemoryNetwork(...)")
-        raw = MemoryBus(network, swarm, sysid, rx_loss=rx_loss, seed=seed)
+        if session is not None:
+            raise BusError("a shared session is for Zenoh buses; a memory bus joins its network")
+        raw = MemoryBus(network, swarm, sysid, rx_loss=rx_loss, seed=seed,
+                        cells=None if security is not None and security.secure else cells)
     else:
         raise BusError(f"unknown bus kind {kind!r} (known: zenoh, memory)")
     if security is None or not security.secure:
@@ -76,4 +90,13 @@ def open_bus(
         return raw
     from shiner_uav.bus.secure_bus import SecureBus
 
-    return SecureBus(raw, swarm, sysid, security, now_s=now_s, unix_s=unix_s)
+    return SecureBus(raw, swarm, sysid, security, now_s=now_s, unix_s=unix_s, cells=cells)
+
+
+def open_session(config_path: Any = None, loop: Any = None) -> Any:
+    """One Zenoh session for many agents of this process (host mode): pass it to
+    ``open_bus("zenoh", swarm, sysid, session=...)`` for each agent, and close it at the end
+    (it closes their buses). `config_path`: JSON5 file or profile name (default "peer")."""
+    from shiner_uav.bus.zenoh_session import ZenohSession
+
+    return ZenohSession(config_path, loop)

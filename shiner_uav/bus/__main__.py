@@ -3,7 +3,8 @@
 Listen-only (never publishes, so it cannot become anyone's neighbour): opens a Zenoh
 session with the given profile, validates every payload with a NeighbourTable (after
 verifying its signature against the roster of `--keyring`, for a secure swarm), and every
---interval seconds prints the fresh neighbours and the rejection counters. Use it on a
+--interval seconds prints the fresh neighbours and the rejection counters. It hears every
+state of both key schemes (``state/*`` and every cell, ``cell/*/*/state/*``). Use it on a
 ground station or a companion computer to check that the swarm network works.
 """
 
@@ -17,6 +18,7 @@ import time
 from typing import NoReturn, Sequence
 
 from shiner_uav.bus.base import BusError
+from shiner_uav.bus.keyexpr import all_state_wildcards
 from shiner_uav.bus.neighbours import NeighbourTable
 from shiner_uav.bus.wire import validate_swarm
 from shiner_uav.keys.keyring import KeyringError
@@ -90,7 +92,8 @@ async def monitor(args: argparse.Namespace) -> int:
         bus.subscribe(verified)
     else:
         bus.subscribe(offer)
-    print(f"listening on shiner/{args.swarm}/state/* with {bus.config_path}", file=sys.stderr, flush=True)
+    wildcards = " and ".join(all_state_wildcards(args.swarm))
+    print(f"listening on {wildcards} with {bus.config_path}", file=sys.stderr, flush=True)
     try:
         end_s = time.monotonic() + args.duration if args.duration > 0 else float("inf")
         while True:

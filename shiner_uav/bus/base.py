@@ -1,8 +1,9 @@
 """The bus interface the agent and the ground side code against.
 
 A bus endpoint is bound to one swarm and (for a drone) one sysid. `publish` / `subscribe`
-are the neighbour exchange (own state out, others' states in); `put` / `listen` carry any
-key of the scheme (status, commands, acks: `shiner_uav.bus.keyexpr`). Callbacks always run
+are the neighbour exchange (own state out, others' states in), `set_position` moves them
+with the drone under the cell scheme (`shiner_uav.bus.routing`); `put` / `listen` /
+`unlisten` carry any key of the scheme (status, commands, acks: `shiner_uav.bus.keyexpr`). Callbacks always run
 on the asyncio loop thread (or synchronously, for the in-memory bus without a loop) and
 never for the endpoint's own publications. A raw bus delivers payloads as received; a
 secure bus (`shiner_uav.bus.secure_bus`) delivers only verified message bodies.
@@ -24,21 +25,27 @@ class BusError(Exception):
 class Bus(Protocol):
     """A transport endpoint on ``shiner/<swarm>/**`` (see the module docstring).
 
-    `publish` sends on ``shiner/<swarm>/state/<sysid>``; `subscribe` callbacks receive every
-    other drone's payloads on ``shiner/<swarm>/state/*``. `listen` expressions of one
-    endpoint should not overlap (each delivery is verified once, on the expression that
-    received it).
+    `publish` sends on ``shiner/<swarm>/state/<sysid>`` (all-to-all) or on the state key of
+    the drone's cell (``cell/<i>/<j>/state/<sysid>``, after `set_position`); `subscribe`
+    callbacks receive the other drones' states: all of them, or those of the cells near the
+    drone. `key` is where the next `publish` goes. `listen` expressions of one endpoint
+    should not overlap (each delivery is verified once, on the expression that received it).
     """
 
     counters: dict[str, int]
+    key: str | None
 
     def publish(self, payload: bytes) -> None: ...
 
     def subscribe(self, callback: Callback) -> None: ...
 
+    def set_position(self, north_m: float, east_m: float) -> None: ...
+
     def put(self, key: str, payload: bytes) -> None: ...
 
     def listen(self, key_expr: str, callback: Callback) -> None: ...
+
+    def unlisten(self, key_expr: str, callback: Callback) -> None: ...
 
     def close(self) -> None: ...
 

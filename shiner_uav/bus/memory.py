@@ -2,7 +2,9 @@
 
 Delivery is synchronous inside `publish` / `put` by default (deterministic, fake-clock
 friendly); with a `loop` it is scheduled on that loop like the Zenoh bus. Subscriptions
-match key expressions as Zenoh does (`keyexpr.key_matches`). Failure injection: seeded
+match key expressions as Zenoh does (`keyexpr.key_matches`), and as with Zenoh a payload
+reaches only the endpoints subscribed to its key (so `received` counts what an endpoint
+would receive over the network). Failure injection: seeded
 random drops, per-link blocking, a fixed delay (needs a `clock`, then `pump()` delivers
 what is due, or a `loop`, then loop.call_later), and `inject` for raw/hostile payloads.
 """
@@ -15,7 +17,9 @@ import random
 from typing import Any
 
 from shiner_uav.bus.base import BusError, Callback, RxLoss
-from shiner_uav.bus.keyexpr import key_matches, state_key, state_wildcard, validate_swarm
+from shiner_uav.bus.cells import CellGrid
+from shiner_uav.bus.keyexpr import key_matches, validate_swarm
+from shiner_uav.bus.routing import StateRouting
 
 
 class MemoryNetwork:
@@ -98,8 +102,8 @@ class MemoryNetwork:
         if self.delay_s > 0 and self.clock is not None:
             self.pump()
         for bus in list(self._buses):
-            if bus is sender or bus.swarm != sender.swarm:
-                continue
+            if bus is sender or bus.swarm != sender.swarm or not bus._wants(key):
+                continue  # like Zenoh: a payload only travels to endpoints subscribed to its key
             if (sender.sysid, None) in self._blocked or (sender.sysid, bus.sysid) in self._blocked:
                 self.counters["blocked"] += 1
                 continue
@@ -123,30 +127,26 @@ class MemoryNetwork:
         bus._receive(key, payload, raw)
 
 
-class MemoryBus:
-    """One endpoint on a MemoryNetwork; implements the Bus protocol.
+class MemoryBus(StateRouting):
+    """One endpoint on a MemoryNetwork; implements the Bus protocol (publish, subscribe and
+    set_position from `shiner_uav.bus.routing`).
 
-    `sysid` None is a ground station (it cannot `publish` a state). `rx_loss`: probability
-    of dropping each received payload (seeded by `seed`).
+    `sysid` None is a ground station (it cannot `publish` a state). `cells`: the cell
+    scheme's grid (None: all-to-all). `rx_loss`: probability of dropping each received
+    payload (seeded by `seed`).
     """
 
     def __init__(self, network: MemoryNetwork, swarm: str, sysid: int | None, *, rx_loss: float = 0.0,
-                 seed: int = 0) -> None:
+                 seed: int = 0, cells: CellGrid | None = None) -> None:
         self.network = network
         self.swarm = validate_swarm(swarm)
         self.sysid = sysid
-        self.key = state_key(swarm, sysid) if sysid is not None else None
         self.closed = False
-        self.counters: dict[str, int] = {"published": 0, "received": 0, "rx_dropped": 0}
+        self.counters: dict[str, int] = {"published": 0, "received": 0, "received_bytes": 0, "rx_dropped": 0}
         self._subs: dict[str, list[Callback]] = {}
         self._rx_loss = RxLoss(rx_loss, seed)
+        self._init_routing(cells, self.counters)
         network._attach(self)
-
-    def publish(self, payload: bytes) -> None:
-        """Send `payload` on this drone's state key to the other buses of this swarm."""
-        if self.key is None:
-            raise BusError("a ground-station bus (sysid None) has no state key to publish on")
-        self.put(self.key, payload)
 
     def put(self, key: str, payload: bytes) -> None:
         """Send `payload` on `key` to the other buses of this swarm."""
@@ -155,21 +155,29 @@ class MemoryBus:
         self.counters["published"] += 1
         self.network._send(self, key, bytes(payload))
 
-    def subscribe(self, callback: Callback) -> None:
-        """Call `callback(key, payload)` for every state another bus of this swarm sends."""
-        self.listen(state_wildcard(self.swarm), callback)
-
     def listen(self, key_expr: str, callback: Callback) -> None:
         """Call `callback(key, payload)` for every payload on a key matching `key_expr`."""
         self._subs.setdefault(key_expr, []).append(callback)
+
+    def unlisten(self, key_expr: str, callback: Callback) -> None:
+        """Undo one `listen(key_expr, callback)` (nothing if there is none)."""
+        callbacks = self._subs.get(key_expr)
+        if callbacks and callback in callbacks:
+            callbacks.remove(callback)
+            if not callbacks:
+                del self._subs[key_expr]
 
     def close(self) -> None:
         """Leave the network; idempotent."""
         self.closed = True
         self.network._detach(self)
 
+    def _wants(self, key: str) -> bool:
+        return any(key_matches(expr, key) for expr in self._subs)
+
     def _receive(self, key: str, payload: bytes, raw: bool = False) -> None:
         self.counters["received"] += 1
+        self.counters["received_bytes"] += len(payload)
         if self._rx_loss.drop():
             self.counters["rx_dropped"] += 1
             return

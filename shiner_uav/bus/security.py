@@ -24,6 +24,11 @@ younger than that is skipped unverified (``decimated``): at 100 neighbours at 5 
 stepping once a second needs far fewer than 500 signature checks a second. Only a verified
 message starts the interval, so a forger cannot make the genuine sender's messages skipped.
 
+Replay windows and the decimation interval are kept per *logical* key (`BusKey.logical`:
+``state/<sysid>`` for a state in any cell), so a state recorded in one cell and replayed
+after its sender moved on is ``replayed``, while the signature covers the full key (a state
+cannot be moved to another cell).
+
 Only a message that passed every check changes any state (the last stamp per key, the
 sender's clock estimate): a forger's huge stamp or sequence number changes nothing, and the
 real sender is never locked out by it. Replay windows are per key and kept for the
@@ -220,7 +225,8 @@ class Verifier:
         public_key = self._keys.get(sender)
         if public_key is None:
             raise self._reject("revoked" if sender in self._revoked else "unknown_sender")
-        last = self._last_stamp.get(key)
+        logical = parsed.logical
+        last = self._last_stamp.get(logical)
         if last is not None and stamp_us <= last:
             raise self._reject("replayed")
         if self.own is not None and sender == self.own.identity and stamp_us <= self.own.last_stamp_us:
@@ -228,7 +234,7 @@ class Verifier:
         verdict = self.clocks.check(sender, stamp_us / 1e6, now_s)
         if verdict is not None:
             raise self._reject(verdict)
-        if self.min_interval_s > 0 and now_s - self._last_verified_s.get(key, -1e18) < self.min_interval_s:
+        if self.min_interval_s > 0 and now_s - self._last_verified_s.get(logical, -1e18) < self.min_interval_s:
             self.counters["decimated"] += 1
             raise Rejected("decimated")
         if not self._take_token(sender, now_s):
@@ -237,8 +243,8 @@ class Verifier:
             public_key.verify(signature, envelope.signed_bytes(key, head_and_body))
         except InvalidSignature:
             raise self._reject("bad_signature") from None
-        self._last_stamp[key] = stamp_us
-        self._last_verified_s[key] = now_s
+        self._last_stamp[logical] = stamp_us
+        self._last_verified_s[logical] = now_s
         was_large = self.clocks.counters["large_offset"]
         self.clocks.accept(sender, stamp_us / 1e6, now_s, now_unix_s)
         if self.clocks.counters["large_offset"] != was_large:

@@ -9,8 +9,9 @@ zenoh.io/docs/manual/access-control) enforces on every peer, with `default_permi
 deny:
 
 - ``shiner/<swarm>/**`` subscriptions may be declared by and to every roster identity;
-- a put *arriving* (ingress) on ``state/N``, ``status/N``, ``ack/N`` is allowed only from
-  the certificate ``shiner-<swarm>-N``, on ``cmd/*`` only from ``shiner-<swarm>-operator``;
+- a put *arriving* (ingress) on ``state/N``, ``status/N``, ``ack/N`` and on N's state in any
+  cell, ``cell/*/*/state/N`` (keyexpr.own_key_exprs), is allowed only from the certificate
+  ``shiner-<swarm>-N``, on ``cmd/*`` only from ``shiner-<swarm>-operator``;
 - puts *leaving* (egress) on ``shiner/<swarm>/**`` may go to any roster identity (in peer
   mode a peer sends only its own publications; it does not route others').
 
@@ -27,7 +28,7 @@ from __future__ import annotations
 import json
 from typing import Sequence
 
-from shiner_uav.bus.keyexpr import CMD, channel_wildcard, own_keys, swarm_wildcard
+from shiner_uav.bus.keyexpr import CMD, channel_wildcard, own_key_exprs, swarm_wildcard
 from shiner_uav.keys import certs
 from shiner_uav.keys.keyring import Keyring, KeyringError, identity_name
 from shiner_uav.keys.roster import OPERATOR, Roster
@@ -60,7 +61,10 @@ def access_control(swarm: str, roster: Roster) -> dict:
     for identity in active:
         sid = _subject_id(identity)
         subjects.append({"id": sid, "cert_common_names": [certs.common_name(swarm, identity)]})
-        keys = [channel_wildcard(swarm, CMD)] if identity == OPERATOR else list(own_keys(swarm, identity))  # type: ignore[arg-type]
+        if identity == OPERATOR:
+            keys = [channel_wildcard(swarm, CMD)]
+        else:
+            keys = list(own_key_exprs(swarm, identity))  # type: ignore[arg-type]
         rule_id = f"{sid}-puts"
         rules.append({"id": rule_id, "permission": "allow", "flows": ["ingress"], "messages": ["put"],
                       "key_exprs": keys})

@@ -18,6 +18,7 @@ import pytest
 
 from shiner_uav.bus import open_bus
 from shiner_uav.bus.base import BusError
+from shiner_uav.bus.cells import CellGrid
 from shiner_uav.bus.wire import WIRE_VERSION, FlightState, StateMessage, encode_state
 from shiner_uav.bus.zenoh_bus import ZenohBus, load_zenoh_config
 from shiner_uav.keys.keyring import Keyring
@@ -55,7 +56,8 @@ def test_generated_acl_names_each_identity_and_its_keys(tmp_path):
     subjects = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
     assert subjects == {"drone-1": ["shiner-acl-1"], "drone-2": ["shiner-acl-2"], "operator": ["shiner-acl-operator"]}
     rules = {r["id"]: r for r in acl["rules"]}
-    assert rules["drone-2-puts"]["key_exprs"] == ["shiner/acl/state/2", "shiner/acl/status/2", "shiner/acl/ack/2"]
+    assert rules["drone-2-puts"]["key_exprs"] == ["shiner/acl/state/2", "shiner/acl/status/2", "shiner/acl/ack/2",
+                                                  "shiner/acl/cell/*/*/state/2"]
     assert rules["drone-2-puts"]["flows"] == ["ingress"]
     assert rules["operator-puts"]["key_exprs"] == ["shiner/acl/cmd/*"]
     paths = write_profiles(ring, multicast=False)
@@ -109,6 +111,10 @@ def test_tls_mtls_and_acl_let_through_only_what_each_certificate_may_put(tmp_pat
                 b2.put(f"shiner/{swarm}/state/2", b"2 own state")
                 b2.put(f"shiner/{swarm}/status/2", b"2 own status")
                 b2.put(f"shiner/{swarm}/state/1", b"2 as 1")
+                b2.put(f"shiner/{swarm}/cell/{k - 10}/3/state/2", b"2 own state in a cell")
+                b2.put(f"shiner/{swarm}/cell/0/{-k}/state/1", b"2 as 1 in a cell")
+                b2.put(f"shiner/{swarm}/cell/0/0/status/2", b"2 off the scheme")
+                bop.put(f"shiner/{swarm}/cell/0/0/state/2", b"operator as 2 in a cell")
                 b2.put(f"shiner/{swarm}/cmd/land", b"2 commands")
                 bop.put(f"shiner/{swarm}/cmd/go", b"operator go")
                 bop.put(f"shiner/{swarm}/state/2", b"operator as 2")
@@ -124,11 +130,13 @@ def test_tls_mtls_and_acl_let_through_only_what_each_certificate_may_put(tmp_pat
 
     got = asyncio.run(main())
     heard = {p for _, p in got}
-    assert heard == {b"2 own state", b"2 own status", b"operator go"}, heard
+    assert heard == {b"2 own state", b"2 own status", b"operator go", b"2 own state in a cell"}, heard
     assert sum(p == b"2 own state" for _, p in got) >= 15
+    assert len({k for k, p in got if p == b"2 own state in a cell"}) >= 15  # in many cells
 
 
-def test_signed_states_over_tls_end_to_end(tmp_path):
+@pytest.mark.parametrize("cells", [None, CellGrid(10.0, 10.0, margin_m=1.0)], ids=["all-to-all", "cells"])
+def test_signed_states_over_tls_end_to_end(tmp_path, cells):
     swarm = f"t{uuid.uuid4().hex[:8]}"
     ring = Keyring.create(tmp_path / "k", swarm, [1, 2])
     ensure_certificates(ring, [1, 2, "operator"])
@@ -138,16 +146,19 @@ def test_signed_states_over_tls_end_to_end(tmp_path):
                                          multicast=False))
 
     async def main():
-        a = open_bus("zenoh", swarm, 1, config_path=p1, security=ring.bus_security(1))
-        b = open_bus("zenoh", swarm, 2, config_path=p2, security=ring.bus_security(2))
+        a = open_bus("zenoh", swarm, 1, config_path=p1, security=ring.bus_security(1), cells=cells)
+        b = open_bus("zenoh", swarm, 2, config_path=p2, security=ring.bus_security(2), cells=cells)
         got = []
-        a.subscribe(lambda k, p: got.append(p))
+        a.subscribe(lambda k, p: got.append(k))
+        a.set_position(0.0, 0.0)
         try:
             deadline = time.monotonic() + TIMEOUT_S
             seq = 0
-            while len(got) < 5 and time.monotonic() < deadline:
+            while len(got) < 10 and time.monotonic() < deadline:
                 seq += 1
-                b.publish(encode_state(StateMessage(WIRE_VERSION, 2, seq, time.time(), 1.0, 2.0, -5.0, 0.0, 0.0,
+                east_m = -5.0 + (seq % 2) * 10.0  # across the border east = 0 and back
+                b.set_position(1.0, east_m)
+                b.publish(encode_state(StateMessage(WIRE_VERSION, 2, seq, time.time(), 1.0, east_m, -5.0, 0.0, 0.0,
                                                     0.0, None, FlightState.READY)))
                 await asyncio.sleep(0.05)
         finally:
@@ -156,7 +167,9 @@ def test_signed_states_over_tls_end_to_end(tmp_path):
         return got, a.counters
 
     got, counters = asyncio.run(main())
-    assert len(got) >= 5 and counters["verified"] >= 5 and counters["rejected"] == 0
+    assert len(got) >= 10 and counters["verified"] >= 10 and counters["rejected"] == 0
+    if cells is not None:  # signed for, and heard on, both cells
+        assert set(got) == {f"shiner/{swarm}/cell/0/-1/state/2", f"shiner/{swarm}/cell/0/0/state/2"}
 
 
 def test_a_readable_tls_key_or_a_missing_file_is_refused_naming_it(tmp_path):
