@@ -3,10 +3,11 @@
 A ZenohBus opened on its own owns a private session (one agent per process, as on a drone);
 opened on a shared `shiner_uav.bus.zenoh_session.ZenohSession` (host mode) it is one of
 many endpoints of the process, each with its own publishers, subscriptions and counters.
-Callbacks run on the asyncio loop thread, in arrival order (the session's thread bridge).
-Validation is the job of the layers above (the Verifier of a secure bus, the
-NeighbourTable and the message decoders); this layer only bounds memory (truncation to
-envelope.MAX_ENVELOPE_BYTES + 1 bytes, `max_pending` payloads waiting for the loop).
+Callbacks run on the asyncio loop thread, in arrival order per key expression (the session
+polls its subscribers' rings). Validation is the job of the layers above (the Verifier of a
+secure bus, the NeighbourTable and the message decoders); this layer only bounds memory
+(truncation to envelope.MAX_ENVELOPE_BYTES + 1 bytes, at most `max_pending` payloads kept per
+subscriber between two polls, the oldest dropped).
 
 Publishers are declared once per key (`put` on a new key declares one; the 16 most recently
 used are kept, so a drone crossing cells does not collect publishers), with
@@ -44,7 +45,8 @@ class ZenohBus(StateRouting):
     `config_path`: a JSON5 file or a profile name under configs/zenoh/ (default "peer"),
     for a private session; or `session`: a shared ZenohSession of this process (then no
     config_path). `loop`: the asyncio loop the callbacks run on (default: the running loop,
-    or the session's). `cells`: the cell scheme's grid (None: all-to-all). `rx_loss`:
+    or the session's). `max_pending`: the ring of a private session's subscribers (a shared
+    session has its own). `cells`: the cell scheme's grid (None: all-to-all). `rx_loss`:
     probability of dropping each received payload (seeded by `seed`; a test fault).
     Opening a private session blocks briefly (session start and scouting). Own publications
     are never echoed. Close it explicitly (a private session closes with it).
@@ -71,12 +73,11 @@ class ZenohBus(StateRouting):
         }
         self._init_routing(cells, self.counters)
         self._rx_loss = RxLoss(rx_loss, seed)
-        self.max_pending = max_pending
         self._subs: dict[str, list[Callback]] = {}
         self._publishers: OrderedDict[str, tuple[Any, Any]] = OrderedDict()
         self._closed = False
         if session is None:
-            session = ZenohSession(config_path, loop, local_delivery=False)
+            session = ZenohSession(config_path, loop, local_delivery=False, ring_capacity=max_pending)
             self._owns_session = True
         else:
             if config_path is not None:
@@ -175,9 +176,9 @@ class ZenohBus(StateRouting):
         """Zenoh ids of the peers and routers this endpoint's session is connected to."""
         return [] if self._closed else self.session.connected_zids()
 
-    # -- called by the session's thread bridge --------------------------------------------
+    # -- called by the session's poll, on the loop thread --------------------------------
     def _admit(self, truncated: bool) -> bool:
-        """Zenoh thread, under the session lock: count, and apply the rx-loss fault."""
+        """Count a received payload, and apply the rx-loss fault."""
         if self._closed:
             return False
         if truncated:
@@ -188,7 +189,7 @@ class ZenohBus(StateRouting):
         return True
 
     def _deliver(self, expr: str, key: str, data: bytes) -> None:
-        """Loop thread: hand one payload to the callbacks listening on `expr`."""
+        """Hand one payload to the callbacks listening on `expr`."""
         callbacks = self._subs.get(expr)
         if self._closed or not callbacks:
             return

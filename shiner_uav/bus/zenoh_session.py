@@ -6,13 +6,15 @@ ZenohBus: its own publishers on its own keys, its own subscriptions (cells), its
 counters and, above it, its own signer. A ZenohBus opened without a session owns a private
 one (one agent per process, as on a real drone) and closes it with itself.
 
-The thread bridge lives here: Zenoh calls subscriber callbacks on its own threads; those
-only copy the payload into one bounded inbox per session and wake the asyncio loop once
-(``loop.call_soon_threadsafe``); the endpoints' callbacks then run on the loop thread, in
-arrival order. Payloads are truncated to envelope.MAX_ENVELOPE_BYTES + 1 bytes (still seen as
-oversized) and at most `max_pending` wait per endpoint (the rest are counted,
-``dropped_backlog``). One Zenoh subscriber is declared per distinct key expression of the
-session, and fans out to every endpoint listening on it.
+Receiving, without a thread per subscriber: one Zenoh subscriber is declared per distinct
+key expression of the session, with a RingChannel handler (Zenoh keeps the newest
+`ring_capacity` samples in Rust, dropping the oldest: a flood costs bounded memory and no
+Python thread). The asyncio loop polls every ring each `poll_s` (default 20 ms) and hands
+the samples, in arrival order per expression, to every endpoint listening on it: callbacks
+always run on the loop thread. (zenoh-python runs each callback subscriber in a thread of
+its own; measured here, polling rings costs half the CPU per message and keeps the thread
+count flat: see the bus README.) Payloads are truncated to envelope.MAX_ENVELOPE_BYTES + 1
+bytes (still seen as oversized); a ring found full is counted (``dropped_backlog``).
 
 Local delivery, without echo: in a shared session each put goes out twice, once on a
 publisher whose destination is REMOTE (the network: bytes on the wire unchanged) and once on
@@ -27,8 +29,6 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
-import threading
-from collections import deque
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -52,9 +52,15 @@ def thread_count() -> int:
         return 0
 
 
+POLL_S = 0.02
+"""How often the loop empties the subscribers' rings (s): the latency it adds, at most."""
+
+RING_CAPACITY = 1000
+"""Samples a subscriber's ring keeps between two polls (the newest; older ones dropped)."""
+
+
 class _Declared:
-    """One Zenoh subscriber of the session and the endpoints it feeds (replaced, not mutated,
-    so Zenoh threads read it without a lock)."""
+    """One Zenoh subscriber of the session and the endpoints it feeds."""
 
     __slots__ = ("subscriber", "targets")
 
@@ -69,12 +75,16 @@ class ZenohSession:
     `config_path`: a JSON5 file or a profile name under configs/zenoh/ (default "peer").
     `loop`: the asyncio loop every endpoint's callbacks run on (default: the running loop).
     `local_delivery`: deliver an endpoint's puts to the other endpoints of this session
-    (True for a shared session; a private one has a single endpoint). Close it explicitly
-    (it closes its endpoints): an interpreter exiting with an open session can hang.
+    (True for a shared session; a private one has a single endpoint). `poll_s`: how often
+    the loop takes the received samples; `ring_capacity`: samples kept per subscriber
+    between polls. Close it explicitly (it closes its endpoints): an interpreter exiting
+    with an open session can hang.
     """
 
     def __init__(self, config_path: str | Path | None = None, loop: asyncio.AbstractEventLoop | None = None, *,
-                 local_delivery: bool = True) -> None:
+                 local_delivery: bool = True, poll_s: float = POLL_S, ring_capacity: int = RING_CAPACITY) -> None:
+        if not poll_s > 0 or ring_capacity < 1:
+            raise BusError(f"poll_s must be > 0 and ring_capacity >= 1, got {poll_s}, {ring_capacity}")
         if loop is None:
             try:
                 loop = asyncio.get_running_loop()
@@ -83,15 +93,15 @@ class ZenohSession:
                                "a running loop") from None
         self.loop = loop
         self.local_delivery = local_delivery
+        self.poll_s = float(poll_s)
+        self.ring_capacity = int(ring_capacity)
         self.counters: dict[str, int] = {"subscribers_declared": 0, "subscribers_undeclared": 0,
-                                         "publishers_declared": 0, "wakeups": 0}
+                                         "publishers_declared": 0, "polls": 0, "samples": 0}
         self._declared: dict[str, _Declared] = {}
         self._buses: list[ZenohBus] = []
         self._next_token = 1
-        self._inbox: deque[tuple[ZenohBus, str, str, bytes]] = deque()
-        self._pending: dict[int, int] = {}
-        self._lock = threading.Lock()
-        self._scheduled = False
+        self._timer: asyncio.TimerHandle | None = None
+        self._polling = False
         self.closed = False
         self._closing = False
         config, self.config_path = load_zenoh_config(config_path)
@@ -154,11 +164,14 @@ class ZenohSession:
             origin = zenoh.Locality.ANY if self.local_delivery else zenoh.Locality.REMOTE
             try:
                 declared.subscriber = self._session.declare_subscriber(
-                    expr, lambda sample, e=expr: self._on_sample(e, sample), allowed_origin=origin)
+                    expr, zenoh.handlers.RingChannel(self.ring_capacity), allowed_origin=origin)
             except zenoh.ZError as exc:
                 raise BusError(f"cannot declare a Zenoh subscriber on {expr}: {one_line(exc)}") from None
             self._declared[expr] = declared
             self.counters["subscribers_declared"] += 1
+            if not self._polling:
+                self._polling = True
+                self.loop.call_soon_threadsafe(self._poll)
         if bus not in declared.targets:
             declared.targets = (*declared.targets, bus)
 
@@ -176,13 +189,34 @@ class ZenohSession:
         except zenoh.ZError as exc:
             log.warning("undeclaring the Zenoh subscriber on %s failed: %s", expr, one_line(exc))
 
-    # -- the thread bridge --------------------------------------------------------------
-    def _on_sample(self, expr: str, sample: zenoh.Sample) -> None:
-        """Zenoh thread: copy the payload into the inbox for each endpoint and wake the loop once."""
-        declared = self._declared.get(expr)
-        if self.closed or declared is None or sample.kind != zenoh.SampleKind.PUT:
+    # -- receiving: the loop polls the rings ---------------------------------------------
+    def _poll(self) -> None:
+        """Loop thread: take every sample waiting in every ring, hand it to its endpoints,
+        and come back in poll_s (while anything is declared)."""
+        self._timer = None
+        if self.closed or not self._declared:
+            self._polling = False
             return
-        targets = declared.targets
+        self.counters["polls"] += 1
+        for expr, declared in list(self._declared.items()):
+            receive = declared.subscriber.try_recv
+            taken = 0
+            while taken < self.ring_capacity:
+                sample = receive()
+                if sample is None:
+                    break
+                taken += 1
+                if declared.targets:
+                    self._dispatch(expr, declared.targets, sample)
+            if taken >= self.ring_capacity:  # full: Zenoh may have dropped the oldest
+                for bus in declared.targets:
+                    bus.counters["dropped_backlog"] += 1
+            self.counters["samples"] += taken
+        self._timer = self.loop.call_later(self.poll_s, self._poll)
+
+    def _dispatch(self, expr: str, targets: tuple[ZenohBus, ...], sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
         data = sample.payload.to_bytes()
         truncated = len(data) > MAX_ENVELOPE_BYTES
         if truncated:
@@ -190,40 +224,11 @@ class ZenohSession:
         attachment = sample.attachment
         origin = attachment.to_bytes() if attachment is not None else None
         key = str(sample.key_expr)
-        wake = False
-        with self._lock:
-            for bus in targets:
-                if origin is not None and origin == bus.token:
-                    continue  # this endpoint's own put, delivered locally: never an echo
-                if not bus._admit(truncated):
-                    continue
-                pending = self._pending.get(id(bus), 0)
-                if pending >= bus.max_pending:
-                    bus.counters["dropped_backlog"] += 1
-                    continue
-                self._pending[id(bus)] = pending + 1
-                self._inbox.append((bus, expr, key, data))
-                wake = True
-            if not wake or self._scheduled:
-                return
-            self._scheduled = True
-        try:
-            self.loop.call_soon_threadsafe(self._drain)
-        except RuntimeError:  # the loop is closed: nobody is listening any more
-            pass
-
-    def _drain(self) -> None:
-        """Loop thread: hand every waiting payload to its endpoint."""
-        with self._lock:
-            items = list(self._inbox)
-            self._inbox.clear()
-            self._pending.clear()
-            self._scheduled = False
-        self.counters["wakeups"] += 1
-        if self.closed:
-            return
-        for bus, expr, key, data in items:
-            bus._deliver(expr, key, data)
+        for bus in targets:
+            if origin is not None and origin == bus.token:
+                continue  # this endpoint's own put, delivered locally: never an echo
+            if bus._admit(truncated):
+                bus._deliver(expr, key, data)
 
     # -- lifecycle and diagnostics --------------------------------------------------------
     def close(self) -> None:
@@ -234,6 +239,8 @@ class ZenohSession:
         for bus in list(self._buses):
             bus.close()
         self.closed = True
+        if self._timer is not None:
+            self._timer.cancel()
         try:
             self._session.close()
         except zenoh.ZError as exc:
