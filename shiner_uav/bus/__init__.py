@@ -93,10 +93,12 @@ def open_bus(
     return SecureBus(raw, swarm, sysid, security, now_s=now_s, unix_s=unix_s, cells=cells)
 
 
-def open_session(config_path: Any = None, loop: Any = None) -> Any:
+def open_session(config_path: Any = None, loop: Any = None, *, poll_s: float | None = None) -> Any:
     """One Zenoh session for many agents of this process (host mode): pass it to
     ``open_bus("zenoh", swarm, sysid, session=...)`` for each agent, and close it at the end
-    (it closes their buses). `config_path`: JSON5 file or profile name (default "peer")."""
-    from shiner_uav.bus.zenoh_session import ZenohSession
+    (it closes their buses). `config_path`: JSON5 file or profile name (default "peer");
+    `loop`: the asyncio loop of every agent (default: the running one); `poll_s`: how often
+    the loop takes received samples (default zenoh_session.POLL_S, 50 ms)."""
+    from shiner_uav.bus.zenoh_session import POLL_S, ZenohSession
 
-    return ZenohSession(config_path, loop)
+    return ZenohSession(config_path, loop, poll_s=POLL_S if poll_s is None else poll_s)

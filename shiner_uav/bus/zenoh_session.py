@@ -9,7 +9,7 @@ one (one agent per process, as on a real drone) and closes it with itself.
 Receiving, without a thread per subscriber: one Zenoh subscriber is declared per distinct
 key expression of the session, with a RingChannel handler (Zenoh keeps the newest
 `ring_capacity` samples in Rust, dropping the oldest: a flood costs bounded memory and no
-Python thread). The asyncio loop polls every ring each `poll_s` (default 20 ms) and hands
+Python thread). The asyncio loop polls every ring each `poll_s` (default 50 ms) and hands
 the samples, in arrival order per expression, to every endpoint listening on it: callbacks
 always run on the loop thread. (zenoh-python runs each callback subscriber in a thread of
 its own; measured here, polling rings costs half the CPU per message and keeps the thread
@@ -52,7 +52,7 @@ def thread_count() -> int:
         return 0
 
 
-POLL_S = 0.02
+POLL_S = 0.05
 """How often the loop empties the subscribers' rings (s): the latency it adds, at most."""
 
 RING_CAPACITY = 1000
