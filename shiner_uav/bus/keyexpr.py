@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 from shiner_uav.bus.errors import WireError
 
@@ -204,13 +205,34 @@ def all_state_wildcards(swarm: str) -> tuple[str, str]:
 def parse_key(key: str, swarm: str | None = None) -> BusKey:
     """Parse a key of any known scheme; WireError(reason ``bad_key``) for anything else.
 
-    With `swarm` given, the key must also belong to that swarm.
+    With `swarm` given, the key must also belong to that swarm. Valid keys are cached (a
+    receiver sees the same few keys again and again; the cache is bounded, so keys made up
+    by an attacker cost a parse each and evict nothing that matters for long).
     """
+    parsed = _parse_cached(key) if isinstance(key, str) and len(key) <= _CACHED_KEY_LEN else None
+    if parsed is None:
+        parsed = _parse(key)  # raises the WireError naming what is wrong
+    if swarm is not None and parsed.swarm != swarm:
+        raise WireError("bad_key", f"key {key!r} is not of swarm {swarm!r}")
+    return parsed
+
+
+_CACHED_KEY_LEN = 128
+"""Longer than any valid key (at most ~105 characters): longer ones are never cached."""
+
+
+@lru_cache(maxsize=4096)
+def _parse_cached(key: str) -> BusKey | None:
+    try:
+        return _parse(key)
+    except WireError:
+        return None
+
+
+def _parse(key: str) -> BusKey:
     parts = key.split("/") if isinstance(key, str) else []
     if len(parts) not in (4, 7) or parts[0] != KEY_PREFIX or not parts[1]:
         raise WireError("bad_key", f"not a shiner key: {key!r}")
-    if swarm is not None and parts[1] != swarm:
-        raise WireError("bad_key", f"key {key!r} is not of swarm {swarm!r}")
     if len(parts) == 7:
         return _parse_cell_key(key, parts)
     channel, last = parts[2], parts[3]

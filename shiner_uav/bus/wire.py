@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import enum
 import math
+import sys
 import struct
 import zlib
 
@@ -127,6 +128,7 @@ class WireLimits(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
 
 DEFAULT_LIMITS = WireLimits()
 
+_MIN_NORMAL = sys.float_info.min
 _encoder = msgspec.msgpack.Encoder()
 _decoder = msgspec.msgpack.Decoder(StateMessage)
 
@@ -164,8 +166,33 @@ def decode_state(
     return msg
 
 
+def _state_in_range(msg: StateMessage, limits: WireLimits) -> bool:
+    """Whether every check of `validate_state` passes, in one expression (the common case,
+    ~3x cheaper); False sends the message through the checks that name what is wrong."""
+    r, d, v, mn = limits.max_range_m, limits.max_abs_down_m, limits.max_speed_mps, _MIN_NORMAL
+    n, e, dn, vn, ve, vd, t, sensor = (msg.north_m, msg.east_m, msg.down_m, msg.vn_mps, msg.ve_mps, msg.vd_mps,
+                                       msg.sent_time_s, msg.sensor)
+    return (type(msg.sysid) is int and MIN_SYSID <= msg.sysid <= MAX_SYSID
+            and type(msg.seq) is int and 0 <= msg.seq <= MAX_SEQ
+            and type(msg.frame_id) is int and 0 <= msg.frame_id <= 2**32 - 1
+            and MIN_UNIX_S <= t <= MAX_UNIX_S and abs(t) >= mn
+            and -r <= n <= r and (n == 0.0 or abs(n) >= mn) and -r <= e <= r and (e == 0.0 or abs(e) >= mn)
+            and -d <= dn <= d and (dn == 0.0 or abs(dn) >= mn)
+            and -v <= vn <= v and (vn == 0.0 or abs(vn) >= mn) and -v <= ve <= v and (ve == 0.0 or abs(ve) >= mn)
+            and -v <= vd <= v and (vd == 0.0 or abs(vd) >= mn)
+            and (sensor is None or (-limits.max_abs_sensor <= sensor <= limits.max_abs_sensor
+                                    and (sensor == 0.0 or abs(sensor) >= mn)))
+            and math.hypot(n, e) <= r and math.hypot(vn, ve, vd) <= v)
+
+
 def validate_state(msg: StateMessage, limits: WireLimits = DEFAULT_LIMITS) -> None:
     """Every field of `msg` against its physical range (WireError on the first failure)."""
+    if not _state_in_range(msg, limits):
+        _check_state_fields(msg, limits)
+
+
+def _check_state_fields(msg: StateMessage, limits: WireLimits) -> None:
+    """The field-by-field checks of `validate_state`, each naming what is wrong."""
     r, d, v = limits.max_range_m, limits.max_abs_down_m, limits.max_speed_mps
     # non-finite first, so NaN anywhere is reported as such rather than as out of range
     for name in ("sent_time_s", "north_m", "east_m", "down_m", "vn_mps", "ve_mps", "vd_mps"):

@@ -11,7 +11,8 @@ subscriber between two polls, the oldest dropped).
 
 Publishers are declared once per key (`put` on a new key declares one; the 16 most recently
 used are kept, so a drone crossing cells does not collect publishers), with
-CongestionControl.DROP and express: the latest state matters, a put never blocks the loop.
+CongestionControl.DROP (the latest state matters, a put never blocks the loop) and batching
+left to Zenoh (`zenoh_session`: same latency, a quarter of the CPU per put).
 """
 
 from __future__ import annotations

@@ -140,8 +140,10 @@ class ZenohSession:
 
     def _declare_publishers(self, key: str) -> tuple[Any, Any]:
         """(network publisher, local publisher or None) for `key`; BusError naming the key."""
-        options = dict(congestion_control=zenoh.CongestionControl.DROP,  # latest state matters, never block
-                       express=True)  # no batching: lower latency for small periodic messages
+        # DROP: the latest state matters, a put never blocks the loop. Not express: Zenoh's
+        # TX task batches what queued meanwhile; measured on loopback here, a put costs ~20 us
+        # instead of ~90 us (one socket write each), with the same latency (0.36-0.40 ms).
+        options = dict(congestion_control=zenoh.CongestionControl.DROP, express=False)
         try:
             remote = self._session.declare_publisher(key, allowed_destination=zenoh.Locality.REMOTE, **options)
             local = None

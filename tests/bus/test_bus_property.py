@@ -166,3 +166,30 @@ def test_any_change_to_a_signed_envelope_is_refused(position, xor, extra):
         else:
             raise AssertionError("a changed envelope verified")
     assert v.verify(key, good, _clock.now(), UNIX0 + _clock.now())
+
+
+_any_float = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_from(
+    [0.0, -0.0, 5e-324, -2.2e-310, 1e308, 10_000.0, -10_000.0, 50.0, 2.0**32, 1.7e9]))
+
+
+@settings(max_examples=2000, deadline=None)
+@given(sysid=st.one_of(st.integers(-2, 300), st.booleans()), seq=st.integers(-1, 2**64),
+       fields=st.lists(_any_float, min_size=8, max_size=8), sensor_none=st.booleans(),
+       frame_id=st.integers(-1, 2**33))
+def test_the_fast_range_check_never_accepts_what_the_field_checks_refuse(sysid, seq, fields, sensor_none, frame_id):
+    from shiner_uav.bus.wire import DEFAULT_LIMITS, _check_state_fields, _state_in_range
+
+    t, n, e, d, vn, ve, vd, sensor = fields
+    msg = StateMessage(WIRE_VERSION, sysid, seq, t, n, e, d, vn, ve, vd, None if sensor_none else sensor,
+                       FlightState.SWARMING, frame_id)
+    if _state_in_range(msg, DEFAULT_LIMITS):
+        _check_state_fields(msg, DEFAULT_LIMITS)  # must not raise
+
+
+def test_the_fast_range_check_accepts_ordinary_states():
+    from shiner_uav.bus.wire import _state_in_range
+
+    msg = StateMessage(WIRE_VERSION, 3, 10, 1.8e9, 12.5, -40.0, -20.0, 1.0, -0.5, 0.0, 3.2, FlightState.SWARMING)
+    assert _state_in_range(msg, DEFAULT_LIMITS)
+    hovering = StateMessage(WIRE_VERSION, 3, 10, 1.8e9, 0.0, 0.0, -20.0, 0.0, 0.0, 0.0, None, FlightState.READY)
+    assert _state_in_range(hovering, DEFAULT_LIMITS)
