@@ -9,8 +9,10 @@ uniformly on a square at the paper's density (100 vehicles on 100 m x 100 m: sid
 (the agent's own per-message work). Over a --window after a --warmup it prints, per case:
 messages and payload bytes received per agent per second, CPU per agent (the workers'
 process CPU; the router's apart), Zenoh sessions and links, threads and RSS per process,
-the share of publishes made on time, and the coverage (neighbours within r heard within
-0.5 s). Then the ratios of the cell scheme against all-to-all in the same run.
+the share of publishes made on time (under 95%: the machine could not hold the case in real
+time; `cores used` and the 1-minute load average say whether other jobs took the CPU), and
+the coverage (neighbours within r heard within 0.5 s). Each cell row carries its ratios
+against the all-to-all row of the same size and topology, measured in the same run.
 
 Topologies: ``peer`` (configs/zenoh/peer.json5: multicast scouting and autoconnect, on a
 multicast port of its own so other runs on the machine are not joined), ``gossip`` (peers,
@@ -187,6 +189,8 @@ def summarise(n: int, topology: str, scheme: str, args: argparse.Namespace, resu
         "coverage_pct": 100 * total["covered"] / total["expected_pairs"] if total["expected_pairs"] else None,
         "cells_per_agent": sum(r["cells_per_agent"] * r["agents"] for r in results) / n,
         "zenoh_subscribers_per_process": max(r["zenoh_subscribers"] for r in results),
+        "cores_used": (total["cpu_s"] + router_cpu_s) / window,
+        "load_avg_1min": os.getloadavg()[0],
     }
 
 
@@ -199,7 +203,8 @@ def _fmt(value: Any, digits: int = 1) -> str:
 
 
 HEADER = ("| N | topology | scheme | msg/agent/s | of (N-1)x5 | B/agent/s | vs all-to-all run | CPU/agent % | "
-          "router % | sessions | links/session | threads/proc | RSS MB/proc | on time % | coverage % | cells/agent |")
+          "router % | cores used | load | sessions | links/session | threads/proc | RSS MB/proc | on time % | "
+          "coverage % | cells/agent |")
 
 
 def row(c: dict[str, Any], baseline: dict[str, Any] | None) -> str:
@@ -211,7 +216,8 @@ def row(c: dict[str, Any], baseline: dict[str, Any] | None) -> str:
     share = c["msgs_per_agent_s"] / c["all_to_all_msgs_per_agent_s"]
     return (f"| {c['n']} | {c['topology']}{'' if c['sessions_mode'] == 'shared' else ' (per-agent sessions)'} | "
             f"{c['scheme']} | {c['msgs_per_agent_s']:.0f} | {share:.2f} | {c['bytes_per_agent_s']:.0f} | {ratio} | "
-            f"{c['cpu_per_agent_pct']:.2f} | {_fmt(c['router_cpu_pct'])} | {c['zenoh_sessions']} | "
+            f"{c['cpu_per_agent_pct']:.2f} | {_fmt(c['router_cpu_pct'])} | {c['cores_used']:.2f} | "
+            f"{c['load_avg_1min']:.1f} | {c['zenoh_sessions']} | "
             f"{c['links_per_session']:.1f} | {c['threads_per_process']} | {c['rss_mb_per_process']:.0f} | "
             f"{c['on_time_pct']:.1f} | {_fmt(c['coverage_pct'])} | {cells} |")
 
