@@ -19,7 +19,8 @@ multicast port of its own so other runs on the machine are not joined), ``gossip
 no multicast, gossip on and autoconnect off; every process connects to process 0, the entry
 point), ``router`` (clients of one Zenoh router process, as `shiner-uav field --zenoh
 router`), and ``gossip-auto`` (as gossip, autoconnect on; not in the default set).
-Payload bytes are the message bytes (unsigned, 86 per state); Zenoh framing is not counted.
+Payload bytes are the message bytes (about 70 per state unsigned, +73 signed with --secure);
+Zenoh framing is not counted.
 """
 
 from __future__ import annotations
@@ -128,7 +129,7 @@ def run_case(n: int, topology: str, scheme: str, args: argparse.Namespace, tmp: 
             spec = {"swarm": swarm, "ids": ids[w::workers], "n": n, "side_m": 10.0 * math.sqrt(n),
                     "speed_mps": args.speed, "seed": args.seed, "rate_hz": args.rate, "radius_m": args.radius,
                     "cell_m": args.cell_m if scheme == "cells" else 0.0, "margin_m": args.margin,
-                    "zenoh_config": str(configs[w]), "sessions": args.session_mode,
+                    "zenoh_config": str(configs[w]), "sessions": args.session_mode, "secure": args.secure,
                     "warmup_s": args.warmup, "window_s": args.window}
             logs.append(tmp / f"worker-{w}.log")
             proc = subprocess.Popen([sys.executable, "-m", "shiner_uav.bus.scale_worker"], stdin=subprocess.PIPE,
@@ -190,6 +191,9 @@ def summarise(n: int, topology: str, scheme: str, args: argparse.Namespace, resu
         "cells_per_agent": sum(r["cells_per_agent"] * r["agents"] for r in results) / n,
         "zenoh_subscribers_per_process": max(r["zenoh_subscribers"] for r in results),
         "cores_used": (total["cpu_s"] + router_cpu_s) / window,
+        "secure": args.secure,
+        "verified_per_agent_s": sum(r["verified"] for r in results) / n / window,
+        "signature_hits": sum(r["signature_hits"] for r in results),
         "load_avg_1min": os.getloadavg()[0],
     }
 
@@ -255,6 +259,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--margin", type=float, default=None, help="subscription margin, m (default 2 x speed / rate + 1)")
     p.add_argument("--speed", type=float, default=1.0, help="agents' speed, m/s (default 1)")
     p.add_argument("--seed", type=int, default=1, help="positions and headings (default 1)")
+    p.add_argument("--secure", choices=("off", "on", "shared"), default="off",
+                   help="signed states: each agent verifies all it hears (on), or the agents of a process share "
+                        "their verified signatures (shared); default off (unsigned)")
     p.add_argument("--json", default=None, metavar="PATH", help="also write every case as JSON to PATH")
     return p
 
@@ -275,8 +282,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
     print(f"machine: {machine()}; window {args.window:g} s after {args.warmup:g} s, {args.processes} processes, "
-          f"r = {args.radius:g} m, cell {args.cell_m:g} m, margin {args.margin:g} m, speed {args.speed:g} m/s",
-          flush=True)
+          f"r = {args.radius:g} m, cell {args.cell_m:g} m, margin {args.margin:g} m, speed {args.speed:g} m/s, "
+          f"signatures {args.secure}", flush=True)
     print(HEADER)
     print("|" + "---|" * (HEADER.count("|") - 1))
     cases: list[dict[str, Any]] = []

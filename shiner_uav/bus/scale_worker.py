@@ -1,7 +1,7 @@
 """One process of the scale benchmark (`python -m shiner_uav.bus.scale_bench` starts these).
 
 Reads one JSON spec line on stdin, opens its agents' buses (one shared Zenoh session, or one
-session per agent), prints ``ready``, reads the start time t0 (unix seconds) on stdin, then
+session per agent), (signed, with --secure), prints ``ready``, reads the start time t0 (unix seconds) on stdin, then
 flies its agents on the deterministic paths of `Motion` for warmup_s + window_s: each agent
 publishes its state at rate_hz (``set_position`` then ``publish``, as the agent does) and
 offers every state it receives to its own NeighbourTable. Over the window it measures, and
@@ -23,10 +23,11 @@ from typing import Any
 
 import numpy as np
 
+from shiner_uav.bus import open_bus
+from shiner_uav.bus.base import Bus
 from shiner_uav.bus.cells import CellGrid
 from shiner_uav.bus.neighbours import NeighbourTable
 from shiner_uav.bus.wire import WIRE_VERSION, FlightState, StateMessage, encode_state
-from shiner_uav.bus.zenoh_bus import ZenohBus
 from shiner_uav.bus.zenoh_session import ZenohSession, thread_count
 
 COVERAGE_EVERY_S = 0.5
@@ -58,6 +59,30 @@ class Motion:
         return float(n), float(e)
 
 
+def security_for(spec: dict[str, Any], shared: Any) -> dict[int, Any]:
+    """With spec["secure"] ("on": each agent verifies everything; "shared": the agents of
+    this process share their verified signatures): a BusSecurity per own agent, with keys
+    derived from the seed (every process builds the same roster); else no security."""
+    if spec.get("secure", "off") == "off":
+        return {}
+    import hashlib
+
+    from cryptography.hazmat.primitives import serialization
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+    from shiner_uav.bus.security import BusSecurity, Signer
+    from shiner_uav.keys.roster import Roster
+
+    raw = serialization.Encoding.Raw, serialization.PublicFormat.Raw
+    keys = {s: Ed25519PrivateKey.from_private_bytes(hashlib.sha256(f"{spec['seed']}/{s}".encode()).digest())
+            for s in range(1, spec["n"] + 1)}
+    roster = Roster(spec["swarm"])
+    for s, key in keys.items():
+        roster = roster.with_drone(s, key.public_key().public_bytes(*raw))
+    return {s: BusSecurity(Signer(s, keys[s]), roster, signatures=shared if spec["secure"] == "shared" else None)
+            for s in spec["ids"]}
+
+
 def _cpu_s() -> float:
     usage = resource.getrusage(resource.RUSAGE_SELF)
     return usage.ru_utime + usage.ru_stime
@@ -80,17 +105,22 @@ class Worker:
         self.ids: list[int] = spec["ids"]
         self.motion = Motion(spec["n"], spec["side_m"], spec["speed_mps"], spec["seed"])
         grid = CellGrid(spec["cell_m"], spec["radius_m"], spec["margin_m"]) if spec["cell_m"] > 0 else None
+        from shiner_uav.bus.security import VerifiedSignatures
+
+        self.signatures = VerifiedSignatures()
+        security = security_for(spec, self.signatures)
         self.sessions: list[ZenohSession] = []
-        self.buses: dict[int, ZenohBus] = {}
-        if spec["sessions"] == "shared":
-            session = ZenohSession(spec["zenoh_config"], loop)
-            self.sessions.append(session)
-            for s in self.ids:
-                self.buses[s] = session.bus(spec["swarm"], s, cells=grid)
-        else:
-            for s in self.ids:
-                self.buses[s] = ZenohBus(spec["swarm"], s, spec["zenoh_config"], loop, cells=grid)
-                self.sessions.append(self.buses[s].session)
+        self.buses: dict[int, Bus] = {}
+        shared = ZenohSession(spec["zenoh_config"], loop) if spec["sessions"] == "shared" else None
+        if shared is not None:
+            self.sessions.append(shared)
+        for s in self.ids:
+            config = None if shared is not None else spec["zenoh_config"]
+            bus = open_bus("zenoh", spec["swarm"], s, config_path=config, loop=loop, session=shared, cells=grid,
+                           security=security.get(s))
+            self.buses[s] = bus
+            if shared is None:
+                self.sessions.append(getattr(bus, "inner", bus).session)
         self.tables = {s: NeighbourTable(s, staleness_s=2.0) for s in self.ids}
         for s, bus in self.buses.items():
             table = self.tables[s]
@@ -156,13 +186,16 @@ class Worker:
             "links": sum(len(s.connected_zids()) for s in self.sessions),
             "zenoh_subscribers": sum(len(s._declared) for s in self.sessions),
             "cells_per_agent": sum(len(b.subscribed_cells) for b in self.buses.values()) / len(self.ids),
+            "verified": end["verified"] - snap["verified"], "signature_hits": self.signatures.counters["hits"],
             "window_s": window,
         }
 
     def _snapshot(self) -> dict[str, Any]:
+        counters = [b.counters for b in self.buses.values()]
         return {"cpu_s": _cpu_s(),
-                "received": sum(b.counters["received"] for b in self.buses.values()),
-                "received_bytes": sum(b.counters["received_bytes"] for b in self.buses.values())}
+                "received": sum(c["received"] for c in counters),
+                "received_bytes": sum(c["received_bytes"] for c in counters),
+                "verified": sum(c.get("verified", 0) for c in counters)}
 
     def _coverage(self, t_s: float) -> tuple[int, int]:
         """(neighbours within r heard within HEARD_WITHIN_S, neighbours within r) over this

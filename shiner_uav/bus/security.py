@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import OrderedDict
 from typing import Callable, Hashable
 
 from cryptography.exceptions import InvalidSignature
@@ -141,6 +142,38 @@ class _Bucket:
         self.at_s = at_s
 
 
+class VerifiedSignatures:
+    """Signatures already verified in this process, shared by the Verifiers of the agents of
+    a host-mode process (many of them hear the same message: the Ed25519 check is done once).
+
+    An entry is the exact (sender's public key, signed bytes, signature) that verified: a
+    payload passes on a hit only if all three are identical, so nothing unverified ever
+    passes, and each Verifier still applies its own replay window, clock window and rate
+    limit first. Bounded: the least recently used of `capacity` entries go first. One loop
+    thread (no lock).
+    """
+
+    def __init__(self, capacity: int = 8192) -> None:
+        self.capacity = int(capacity)
+        self._entries: OrderedDict[bytes, tuple[bytes, bytes]] = OrderedDict()
+        self.counters = {"hits": 0, "misses": 0}
+
+    def known(self, public_raw: bytes, signed: bytes, signature: bytes) -> bool:
+        entry = self._entries.get(signature)
+        if entry is not None and entry[0] == public_raw and entry[1] == signed:
+            self._entries.move_to_end(signature)
+            self.counters["hits"] += 1
+            return True
+        self.counters["misses"] += 1
+        return False
+
+    def add(self, public_raw: bytes, signed: bytes, signature: bytes) -> None:
+        self._entries[signature] = (public_raw, signed)
+        self._entries.move_to_end(signature)
+        while len(self._entries) > self.capacity:
+            self._entries.popitem(last=False)
+
+
 class Verifier:
     """Checks signed payloads against a roster (see the module docstring for the order).
 
@@ -148,6 +181,7 @@ class Verifier:
     `window`: the clock plausibility window for stamps. `verify_rate_hz` / `verify_burst`:
     the signature checks allowed per sender (a drone sends ~7 messages/s). `min_interval_s`:
     skip messages on a key verified less than this long ago (0: verify every message).
+    `signatures`: a VerifiedSignatures shared with the other agents of this process.
     """
 
     def __init__(
@@ -160,8 +194,10 @@ class Verifier:
         verify_rate_hz: float = 50.0,
         verify_burst: float = 50.0,
         min_interval_s: float = 0.0,
+        signatures: VerifiedSignatures | None = None,
     ) -> None:
         self.swarm = validate_swarm(swarm)
+        self.signatures = signatures
         self.min_interval_s = float(min_interval_s)
         self._last_verified_s: dict[str, float] = {}
         self.own = own
@@ -178,6 +214,7 @@ class Verifier:
         if roster.swarm != self.swarm:
             raise ValueError(f"roster is for swarm {roster.swarm!r}, not {self.swarm!r}")
         keys: dict[Hashable, Ed25519PublicKey] = {}
+        raw: dict[Hashable, bytes] = {}
         revoked: set[Hashable] = set()
         senders: list[Hashable] = [*roster.drones, OPERATOR]
         for sender in senders:
@@ -189,8 +226,10 @@ class Verifier:
                 self.clocks.forget(sender)
             else:
                 keys[sender] = Ed25519PublicKey.from_public_bytes(entry.public_key)
+                raw[sender] = bytes(entry.public_key)
         self.roster = roster
         self._keys = keys
+        self._raw_keys = raw
         self._revoked = revoked
 
     def _reject(self, reason: str) -> Rejected:
@@ -239,10 +278,15 @@ class Verifier:
             raise Rejected("decimated")
         if not self._take_token(sender, now_s):
             raise self._reject("rate_limited")
-        try:
-            public_key.verify(signature, envelope.signed_bytes(key, head_and_body))
-        except InvalidSignature:
-            raise self._reject("bad_signature") from None
+        signed = envelope.signed_bytes(key, head_and_body)
+        shared = self.signatures
+        if shared is None or not shared.known(self._raw_keys[sender], signed, signature):
+            try:
+                public_key.verify(signature, signed)
+            except InvalidSignature:
+                raise self._reject("bad_signature") from None
+            if shared is not None:
+                shared.add(self._raw_keys[sender], signed, signature)
         self._last_stamp[logical] = stamp_us
         self._last_verified_s[logical] = now_s
         was_large = self.clocks.counters["large_offset"]
@@ -267,7 +311,8 @@ class BusSecurity:
     """
 
     def __init__(self, signer: Signer | None, roster: Roster | None, *, window: ClockWindow | None = None,
-                 verify_rate_hz: float = 50.0, min_interval_s: float = 0.0) -> None:
+                 verify_rate_hz: float = 50.0, min_interval_s: float = 0.0,
+                 signatures: VerifiedSignatures | None = None) -> None:
         if (signer is None) != (roster is None):
             raise ValueError("a secure bus needs both a signer and a roster (or neither: insecure)")
         self.signer = signer
@@ -275,6 +320,9 @@ class BusSecurity:
         self.window = window
         self.verify_rate_hz = verify_rate_hz
         self.min_interval_s = min_interval_s
+        self.signatures = signatures
+        """Host mode: one VerifiedSignatures for every agent of the process (set it on each
+        agent's BusSecurity before opening its bus)."""
 
     @classmethod
     def insecure(cls) -> BusSecurity:
@@ -290,7 +338,7 @@ class BusSecurity:
         assert self.roster is not None
         return Verifier(swarm, self.roster, own=self.signer, window=self.window,
                         verify_rate_hz=self.verify_rate_hz, verify_burst=self.verify_rate_hz,
-                        min_interval_s=self.min_interval_s)
+                        min_interval_s=self.min_interval_s, signatures=self.signatures)
 
 
 INSECURE_WARNING = ("INSECURE BUS: messages on shiner/%s/** are neither signed nor verified; any host on "

@@ -266,3 +266,18 @@ def test_signed_states_cross_cells_and_replays_from_an_old_cell_are_refused():
     assert a.counters["rejected_bad_signature"] == 1 and table.counters["accepted"] == 8
     attacker.put(fresh_key, fresh_payload)  # on its own cell key it is genuine
     assert table.counters["accepted"] == 9
+
+
+def test_the_ground_station_hears_states_of_every_cell_and_of_scheme_1():
+    from shiner_uav.bus.endpoints import GroundStation
+
+    clock = FakeClock(0.0)
+    net = MemoryNetwork()
+    ground = GroundStation(MemoryBus(net, SW, None), SW, now_s=clock.now, unix_s=lambda: UNIX0 + clock.now())
+    grid = CellGrid(20.0, 20.0)
+    for sysid, (n, e) in {1: (0.0, 0.0), 2: (-300.0, 950.0), 3: (5000.0, -5000.0)}.items():
+        bus = MemoryBus(net, SW, sysid, cells=grid)
+        bus.set_position(n, e)
+        bus.publish(state(sysid, 1, n, e))
+    MemoryBus(net, SW, 4).publish(state(4, 1, 1.0, 1.0))  # an all-to-all drone
+    assert sorted(n.sysid for n in ground.states.fresh(clock.now())) == [1, 2, 3, 4]

@@ -232,3 +232,31 @@ def test_a_unix_clock_step_while_running_neither_stops_nor_jumps_the_stamps():
     mono[0] += 1.0
     unix[0] += 3600.0  # and forward an hour
     assert s.next_stamp() - second == pytest.approx(1_000_000, abs=2)
+
+
+def test_agents_of_one_process_share_verified_signatures_and_nothing_unverified_passes(world):
+    from shiner_uav.bus.keyexpr import cell_state_key
+    from shiner_uav.bus.security import VerifiedSignatures
+
+    clock, swarm = world
+    shared = VerifiedSignatures(capacity=4)
+    a, b = verifier(swarm, signatures=shared), verifier(swarm, signatures=shared)
+    key = cell_state_key(SW, 0, -1, 2)
+    payload = swarm.signer(2).sign(key, body(2, 1))
+    assert check(a, clock, key, payload) == body(2, 1)
+    assert shared.counters == {"hits": 0, "misses": 1}
+    assert check(b, clock, key, payload) == body(2, 1)  # verified once for the process
+    assert shared.counters["hits"] == 1
+    assert check(b, clock, key, payload) == "replayed"  # each agent keeps its own replay window
+    # the same signature on other bytes (another cell, a changed body) is checked again and refused
+    assert check(verifier(swarm, signatures=shared), clock, cell_state_key(SW, 0, 0, 2), payload) == "bad_signature"
+    tampered = bytearray(payload)
+    tampered[envelope.OVERHEAD_BYTES - envelope.SIGNATURE_BYTES + 3] ^= 1
+    assert check(verifier(swarm, signatures=shared), clock, key, bytes(tampered)) in ("bad_signature", "malformed")
+    # a new key for sysid 2 (the roster changed): the old entry does not vouch for it
+    rotated = Swarm(SW, [1, 2, 3], clock)
+    c = Verifier(SW, rotated.roster, signatures=shared)
+    assert check(c, clock, key, payload) == "bad_signature"
+    for seq in range(2, 10):  # bounded
+        check(a, clock, key, swarm.signer(2).sign(key, body(2, seq)))
+    assert len(shared._entries) <= 4
