@@ -62,7 +62,7 @@ def _children_once_swarming(driver: subprocess.Popen, out: Path, vehicles: int, 
 
 
 def test_stand_in_run_is_clean_and_complete(tiny_scenario: Path, tmp_path: Path) -> None:
-    summary = run_field(load_scenario(tiny_scenario), stand_in_options(tmp_path / "out", 18010))
+    summary = run_field(load_scenario(tiny_scenario), stand_in_options(tmp_path / "out", 0))
     assert summary["exit_code"] == 0, summary["exit_reason"]
     assert summary["landed"] == 4 and summary["steps_reported"] == 40
     for name in ("summary.json", "report.md", "snapshots.png", "convergence.png", "tracks.png", "agent.toml"):
@@ -74,7 +74,7 @@ def test_agent_death_fails_the_run_but_the_others_fly_on_and_nothing_is_left(tin
                                                                              tmp_path: Path) -> None:
     # degrade, never collapse: the dead agent's vehicle is landed by the ground station, the others finish
     out = tmp_path / "out"
-    driver = _start_driver(tiny_scenario, out, 18020, 40, env={"STAND_IN_DIE": "2:5"})
+    driver = _start_driver(tiny_scenario, out, 0, 40, env={"STAND_IN_DIE": "2:5"})
     kids = _children_once_swarming(driver, out, 4)
     stdout, _ = driver.communicate(timeout=60)
     assert driver.returncode == 1
@@ -91,7 +91,7 @@ def test_agent_death_fails_the_run_but_the_others_fly_on_and_nothing_is_left(tin
 
 def test_ctrl_c_stops_every_process(tiny_scenario: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    driver = _start_driver(tiny_scenario, out, 18030, 500)
+    driver = _start_driver(tiny_scenario, out, 0, 500)
     kids = _children_once_swarming(driver, out, 4)
     driver.send_signal(signal.SIGINT)
     stdout, _ = driver.communicate(timeout=30)
@@ -103,7 +103,7 @@ def test_ctrl_c_stops_every_process(tiny_scenario: Path, tmp_path: Path) -> None
 
 def test_second_ctrl_c_kills_agents_that_ignore_sigterm(tiny_scenario: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    driver = _start_driver(tiny_scenario, out, 18040, 500, env={"STAND_IN_HANG": "1"})
+    driver = _start_driver(tiny_scenario, out, 0, 500, env={"STAND_IN_HANG": "1"})
     kids = _children_once_swarming(driver, out, 4)
     driver.send_signal(signal.SIGINT)
     time.sleep(1.0)
@@ -116,7 +116,7 @@ def test_second_ctrl_c_kills_agents_that_ignore_sigterm(tiny_scenario: Path, tmp
 
 def test_sigkilled_orchestrator_takes_its_children_along(tiny_scenario: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    driver = _start_driver(tiny_scenario, out, 18050, 500)
+    driver = _start_driver(tiny_scenario, out, 0, 500)
     kids = _children_once_swarming(driver, out, 4)
     driver.kill()
     driver.communicate(timeout=10)
@@ -173,7 +173,7 @@ def test_killed_agent_is_an_expected_fault_and_its_vehicle_is_landed_by_the_gcs(
         '\n[[faults.inject]]\naction = "agent_kill"\nsysid = 2\nat_step = 3\n'
         '\n[[expect]]\nwhat = "gcs_landed"\nsysid = 2\n')
     tiny_scenario.write_text(text)
-    summary = run_field(load_scenario(tiny_scenario), stand_in_options(tmp_path / "out", 18060))
+    summary = run_field(load_scenario(tiny_scenario), stand_in_options(tmp_path / "out", 0))
     assert summary["exit_code"] == 0, summary["exit_reason"]
     assert summary["killed_agents"] == [2] and summary["gcs_landed"] == [2]
     assert summary["landed"] == 4
@@ -199,7 +199,7 @@ def test_children_can_be_started_nicer_than_the_orchestrator() -> None:
 def test_router_mode_starts_a_zenoh_router_and_stops_it(tiny_scenario: Path, tmp_path: Path) -> None:
     import dataclasses
 
-    opts = dataclasses.replace(stand_in_options(tmp_path / "out", 18070), zenoh="router")
+    opts = dataclasses.replace(stand_in_options(tmp_path / "out", 0), zenoh="router")
     summary = run_field(load_scenario(tiny_scenario), opts)
     assert summary["exit_code"] == 0, summary["exit_reason"]
     assert (tmp_path / "out" / "zenoh-router.log").read_text().startswith("zenoh router: ready")

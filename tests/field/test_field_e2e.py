@@ -17,8 +17,7 @@ def test_quick_scenario_flies_lands_and_converges(tmp_path: Path) -> None:
     out = tmp_path / "quick"
     before = {p.pid for p in psutil.Process().children(recursive=True)}
     proc = subprocess.run(
-        [sys.executable, "-m", "shiner_uav.cli", "field", "--scenario", "quick", "--out", str(out), "--json",
-         "--base-port", "18300"],
+        [sys.executable, "-m", "shiner_uav.cli", "field", "--scenario", "quick", "--out", str(out), "--json"],
         capture_output=True, text=True, timeout=280,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
