@@ -123,6 +123,14 @@ class ParamError(ValueError):
     """A parameter value that cannot be stored (unknown name, out of range, not finite)."""
 
 
+def _as_float32(value: float) -> float:
+    """value rounded to the nearest float32 (+-inf beyond its range)."""
+    try:
+        return float(struct.unpack("<f", struct.pack("<f", value))[0])
+    except OverflowError:
+        return math.copysign(math.inf, value)
+
+
 def _to_int(value: float) -> int:
     # AP_Param::set_float adds a small rounding term before the cast to the integer type
     return int(value + math.copysign(0.01, value))
@@ -161,6 +169,9 @@ class ParamStore:
             raise ParamError(f"{name} must be finite, got {value}")
         if spec.ptype != REAL32:
             value = float(_to_int(value))
+        elif _as_float32(spec.low) <= _as_float32(value) <= _as_float32(spec.high):
+            # PARAM_SET carries a float32: 0.01 arrives as 0.0099999998, and is still the bound a GCS sent
+            return min(max(float(value), spec.low), spec.high)
         if not spec.low <= value <= spec.high:
             raise ParamError(f"{name} must be in [{spec.low:g}, {spec.high:g}], got {value:g}")
         return float(value)

@@ -498,6 +498,16 @@ def test_unhandled_messages_are_counted():
     assert h.ap.counters["ignored_message"] == 1
 
 
+def test_a_range_bound_sent_as_float32_is_accepted_as_the_bound():
+    # 0.01 travels as 0.0099999998 in PARAM_SET: refusing it left a ground station unable to set the bound
+    h = Harness()
+    reply = h.send(mavlink.MAVLink_param_set_message(1, 1, b"MOCK_BOOT_SCALE", 0.01, mavlink.MAV_PARAM_TYPE_REAL32))
+    assert h.ap.params["MOCK_BOOT_SCALE"] == 0.01 and reply[0].param_value == pytest.approx(0.01)
+    assert h.ap.counters["refused_param"] == 0
+    h.send(mavlink.MAVLink_param_set_message(1, 1, b"MOCK_BOOT_SCALE", 0.0099, mavlink.MAV_PARAM_TYPE_REAL32))
+    assert h.ap.params["MOCK_BOOT_SCALE"] == 0.01 and h.ap.counters["refused_param"] == 1
+
+
 def test_out_of_range_parameters_are_refused_with_the_old_value():
     with pytest.raises(ValueError, match="WPNAV_SPEED"):
         Harness(params={"WPNAV_SPEED": 0})
