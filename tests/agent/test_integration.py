@@ -392,16 +392,6 @@ def test_signed_link_from_the_command_line_reaches_a_signed_mock(procs, tmp_path
     assert ours and all(m.get_header().incompat_flags & 0x01 for m in ours)  # everything the agent sent was signed
 
 
-def _mock_is_strict() -> bool:
-    """The strict mock (realistic cold boot, MOCK_BOOT_SCALE, a default sensor field) is a parallel
-    work package; until it is merged in, the done-when flight below cannot run."""
-    import mock_vehicle
-
-    root = Path(mock_vehicle.__file__).parent
-    return any("MOCK_BOOT_SCALE" in p.read_text(errors="replace") for p in root.rglob("*.py"))
-
-
-@pytest.mark.skipif(not _mock_is_strict(), reason="needs the strict mock-vehicle (MOCK_BOOT_SCALE, default field)")
 def test_defaults_meet_mock_vehicle_sysid_3_and_agent_go_now_fly_from_a_cold_boot(procs, tmp_path):
     """`mock-vehicle --sysid 3` and `shiner-uav agent --sysid 3 --connect ... --go now`, on their
     defaults (realistic ArduPilot cold boot, the mock's Canberra origin, no reference point in the

@@ -21,16 +21,9 @@ ORIGIN = (47.397742, 8.545594, 488.0)
 ORIGIN_TEXT = ",".join(map(str, ORIGIN))
 
 
-def mock_is_strict() -> bool:
-    """The strict mock (a realistic cold boot with MOCK_BOOT_SCALE, a default sensor field, the EKF report)."""
-    from mock_vehicle import params
-
-    return "MOCK_BOOT_SCALE" in getattr(params, "ARDUPILOT", {})
-
-
 def mock_boot_params() -> list[str]:
-    """`--param MOCK_BOOT_SCALE=0.05` where the mock has a boot timeline (a 2 s boot)."""
-    return ["--param", "MOCK_BOOT_SCALE=0.05"] if mock_is_strict() else []
+    """`--param MOCK_BOOT_SCALE=0.05`: a 2 s boot where the boot is not the subject."""
+    return ["--param", "MOCK_BOOT_SCALE=0.05"]
 
 
 def free_udp_block(n: int, lo: int = 18000, hi: int = 18900) -> int:

@@ -20,10 +20,7 @@ import pytest
 
 from shiner_uav.keys.keyring import Keyring
 
-from .procs import CLI, ORIGIN, ORIGIN_TEXT, Procs, free_udp_block, mock_boot_params, mock_is_strict
-
-pytestmark = pytest.mark.skipif(not mock_is_strict(), reason="needs the strict mock-vehicle (MOCK_BOOT_SCALE, "
-                                "default sensor field, EKF report)")
+from .procs import CLI, ORIGIN, ORIGIN_TEXT, Procs, free_udp_block, mock_boot_params
 
 FAR = f"{ORIGIN[0] + 0.1},{ORIGIN[1]},{ORIGIN[2]}"  # ~11 km north
 KEY = "a1" * 32

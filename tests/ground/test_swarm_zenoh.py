@@ -14,7 +14,7 @@ import pytest
 
 from shiner_uav.keys.keyring import Keyring
 
-from .procs import CLI, ORIGIN_TEXT, Procs, StateListener, free_udp_block, mock_is_strict, run_cli
+from .procs import CLI, ORIGIN_TEXT, Procs, StateListener, free_udp_block, run_cli
 
 SYSIDS = (1, 2, 3)
 
@@ -52,8 +52,7 @@ def test_go_hold_resume_land_over_zenoh_every_vehicle_acknowledges_stops_and_lan
     swarm = f"gt-{uuid.uuid4().hex[:8]}"
     ring = Keyring.create(tmp_path / "keys", swarm, list(SYSIDS))
     port = free_udp_block(len(SYSIDS))
-    field = [] if mock_is_strict() else ["--field", "cone"]  # the strict mock senses its default field
-    procs.mock(port, len(SYSIDS), *field, layout=[[0.0, 0.0], [9.0, 0.0], [0.0, 9.0]], tmp=tmp_path)
+    procs.mock(port, len(SYSIDS), layout=[[0.0, 0.0], [9.0, 0.0], [0.0, 9.0]], tmp=tmp_path)
     cfg = _agent_config(tmp_path)
     agents = {}
     for s in SYSIDS:
