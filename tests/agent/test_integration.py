@@ -419,3 +419,20 @@ def test_defaults_meet_mock_vehicle_sysid_3_and_agent_go_now_fly_from_a_cold_boo
     steps = agent.of("step")
     assert len(steps) >= 9 and max(s["brightness"] for s in steps) > 0.0
 
+
+
+@pytest.mark.parametrize("sections,needle", [
+    ({"reference": {"lat_deg": -35.27, "lon_deg": 149.1652, "alt_m": 584.0}, "fence": {"kind": "none"}},
+     "from the reference point"),  # ~10 km north of the mock's origin
+    ({"hard_limits": {"ceiling_m": 3.5}}, "is above the ceiling"),  # sysid 1's layer is 3 m: sysid 2's 4 m
+    ({"fence": {"kind": "circle", "center_ne_m": [500.0, 0.0], "radius_m": 100.0}}, "outside the fence"),
+], ids=["far", "ceiling", "fence"])
+def test_hard_limits_refuse_before_arming_on_the_mock_in_one_line(procs, tmp_path, sections, needle):
+    port = free_ports(2, 17700, 17900)
+    procs.mock(port, tmp_path, count=2, layout=[[0.0, 0.0], [8.0, 0.0]])
+    cfg = _config(tmp_path, **sections)
+    agent = procs.agent(2, port + 1, cfg, f"it-{uuid.uuid4().hex[:8]}", tmp_path / "rec", "--steps", "5")
+    assert agent.wait(60) == 6, (agent.phases(), agent.of("exit"))
+    reason = agent.of("exit")[-1]["reason"]
+    assert needle in reason and "\n" not in reason, reason
+    assert not {"arming", "takeoff", "swarming"} & set(agent.phases())  # refused before it took control
