@@ -150,6 +150,10 @@ class LayerConfig(_Config):
         return self.base_m + self.spacing_m * (layers - 1)
 
 
+CELL_SUBSCRIBE_LATENCY_S = 0.5
+"""Time for a new Zenoh subscription to reach the publishers (a few round trips on a radio link,
+measured well under this on loopback, tests/bus/test_bus_zenoh_cells.py)."""
+
 BARO_DRIFT_M = 1.5
 """How far a real barometer's altitude drifts on the ground before take-off (ArduCopter 4.5 SITL,
 shared/notes/autopilot-protocol.md): two vehicles can disagree by twice this."""
@@ -235,9 +239,12 @@ class BusConfig(_Config):
     staleness_s: float = 2.0
     zenoh_config: str = ""  # empty: configs/zenoh/peer.json5
     insecure: bool = False
+    cell_m: float = 0.0  # 0: all-to-all state/<sysid>; else cell/<i>/<j>/state/<sysid>, cells >= rule.radius_m
 
     def __post_init__(self) -> None:
         require_positive(self, "publish_rate_hz", "staleness_s")
+        if not (math.isfinite(self.cell_m) and self.cell_m >= 0.0):
+            raise ValueError(f"`bus.cell_m` must be 0 (all-to-all) or a cell size in metres, got {self.cell_m}")
 
     def zenoh_config_path(self) -> Path:
         """The Zenoh config file: as given (relative to the working directory), or the default."""
@@ -331,6 +338,14 @@ class AgentConfig(_Config):
     def __post_init__(self) -> None:
         if self.rule.dt_s * self.setpoint.resend_hz < 1.0:
             raise ValueError("`rule.dt_s` must be at least one resend period (1 / setpoint.resend_hz)")
+        if 0.0 < self.bus.cell_m < self.rule.radius_m:
+            raise ValueError(f"`bus.cell_m` = {self.bus.cell_m:g} m is smaller than the neighbour radius "
+                             f"rule.radius_m = {self.rule.radius_m:g} m: use 0 (all-to-all) or at least the radius")
+
+    def cell_margin_m(self) -> float:
+        """How far this drone may move between two of its cell updates (one per published state) and
+        while a new cell subscription propagates: its cell subscriptions reach this much beyond r."""
+        return self.limits.speed_max_mps * (1.0 / self.bus.publish_rate_hz + CELL_SUBSCRIBE_LATENCY_S)
 
 
 def load_agent_config(path_or_name: str | Path) -> AgentConfig:

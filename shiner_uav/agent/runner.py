@@ -338,6 +338,7 @@ class AgentRunner:
                            state.vn_mps, state.ve_mps, state.vd_mps, sensor, self.lifecycle.flight_state,
                            self.frame_id)
         try:
+            self.bus.set_position(own[0], own[1])  # the cell to publish in and listen around (no-op all-to-all)
             self.bus.publish(encode_state(msg))
             self.ready_times.note(self.sysid, msg.flight_state in _READY_STATES, self.clock.now())
             self._published_state = msg.flight_state

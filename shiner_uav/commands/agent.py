@@ -213,6 +213,7 @@ async def _main(args: argparse.Namespace, cfg: Any) -> int:
     from shiner_uav.agent.runner import AgentRunner
     from shiner_uav.agent.sensor import LocalSensor
     from shiner_uav.bus import open_bus
+    from shiner_uav.bus.cells import cell_grid
     from shiner_uav.bus.base import BusError
     from shiner_uav.clock import MonotonicClock
     from shiner_uav.link import LinkError, SensorSpec, open_link
@@ -241,7 +242,8 @@ async def _main(args: argparse.Namespace, cfg: Any) -> int:
     try:
         # the rx-loss fault lives in the bus: every received payload (states, commands) may be lost
         bus = open_bus("zenoh", choice.swarm, args.sysid, config_path=zenoh_cfg, security=choice.security,
-                       rx_loss=args.fault_bus_rx_loss, seed=args.seed * 256 + args.sysid)
+                       rx_loss=args.fault_bus_rx_loss, seed=args.seed * 256 + args.sysid,
+                       cells=cell_grid(cfg.bus.cell_m, cfg.rule.radius_m, cfg.cell_margin_m()))
     except BusError as exc:
         raise ConfigError(f"zenoh: {exc}") from None
     local = LocalSensor(s, clock) if s.source in ("file", "command") else None

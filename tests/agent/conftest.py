@@ -11,6 +11,7 @@ import pytest
 
 from shiner_uav.agent.config import AgentConfig, agent_config_from_dict, load_agent_config
 from shiner_uav.agent.runner import AgentRunner
+from shiner_uav.bus.cells import cell_grid
 from shiner_uav.bus.memory import MemoryBus, MemoryNetwork
 from shiner_uav.clock import FakeClock
 from shiner_uav.config import config_dir
@@ -52,7 +53,9 @@ class Harness:
             rx_loss: float = 0.0, **link_kw: Any) -> AgentRunner:
         cfg = cfg or self.cfg
         link = FakeLink(self.clock, cfg.reference or REFERENCE, start_ned=start_ned, **link_kw)
-        bus = MemoryBus(self.network, swarm, sysid, rx_loss=rx_loss, seed=seed * 256 + sysid)  # the bus drops
+        cells = cell_grid(cfg.bus.cell_m, cfg.rule.radius_m, cfg.cell_margin_m())  # as `shiner-uav agent` opens it
+        bus = MemoryBus(self.network, swarm, sysid, rx_loss=rx_loss, seed=seed * 256 + sysid,  # the bus drops
+                        cells=cells)
         events: list[dict] = []
         if no_arm is None:
             no_arm = bool(link_kw.get("armed", False))
