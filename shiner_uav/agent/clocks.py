@@ -19,6 +19,7 @@ class ClockOffset:
     def __init__(self, samples: int = 9) -> None:
         self._diffs: deque[float] = deque(maxlen=samples)
         self._last_rx_s: float | None = None
+        self._median: float | None = None  # of _diffs, kept with it (read several times a tick)
 
     def offer_report(self, autopilot_unix_s: float | None, rx_s: float | None, local_unix_now_s: float,
                      mono_now_s: float) -> bool:
@@ -33,13 +34,14 @@ class ClockOffset:
     def offer(self, autopilot_unix_s: float, local_unix_s: float) -> None:
         """One SYSTEM_TIME: the autopilot's unix time and the companion's unix time at its receipt."""
         self._diffs.append(float(autopilot_unix_s) - float(local_unix_s))
+        self._median = statistics.median(self._diffs)
 
     @property
     def offset_s(self) -> float | None:
         """How far the companion's clock is behind GPS time (s; negative: ahead); None if unknown."""
-        return statistics.median(self._diffs) if self._diffs else None
+        return self._median
 
     def swarm_unix(self, local_unix_s: float) -> float:
         """The swarm time for a companion unix time (unchanged while GPS time is unknown)."""
-        offset = self.offset_s
+        offset = self._median
         return local_unix_s if offset is None else local_unix_s + offset

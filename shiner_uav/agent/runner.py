@@ -5,7 +5,10 @@ advances the lifecycle, executes its actions (link commands as tasks, rule steps
 re-sends the current setpoint (so GUID_TIMEOUT / COM_OF_LOSS_T never fire while
 healthy; nothing is sent while the lifecycle says "none") and publishes its own state
 on the bus at publish_rate_hz (and right before each step, so a swarm stepping together
-uses each other's positions at the step time). Its states and its neighbour table carry
+uses each other's positions at the step time; the schedule restarts from that one, so a
+state goes out at least once a period and not twice a step). The bus is polled at each
+tick and right before each step (`bus.poll`, where the bus has one): received states are
+handled in the tick's wake-up, and the step uses the newest. Its states and its neighbour table carry
 the frame id of its reference point (`wire.frame_id_of`): a neighbour flying around another
 reference point is refused rather than mixed in.
 
@@ -123,6 +126,7 @@ class AgentRunner:
         self._had_neighbours: bool | None = None
         self._exit: Exit | None = None
         self._sync_frame()
+        self._poll_bus: Callable[[], None] = getattr(bus, "poll", None) or (lambda: None)
         bus.subscribe(self._on_payload)
         self.operator_bus = OperatorBus(self, swarm or bus.swarm, require_authenticated=require_authenticated)  # type: ignore[attr-defined]
 
@@ -245,15 +249,20 @@ class AgentRunner:
         return max(0.0, wake - now)
 
     async def _tick(self) -> None:
+        self._poll_bus()  # what arrived since the last tick, in this wake-up (ZenohBus.poll)
         while self._signals and self._exit is None:
             await self._handle(self.lifecycle.signal(self.clock.now(), self._signals.pop(0)))
         now = self.clock.now()
         state = self.vehicle_state()
         self._track_clock(state)
         self._track_statustext(state)
-        ready_ids = [n.sysid for n in self.table.fresh(now) if n.flight_state in _READY_STATES]
-        since = self.ready_times.since_s(ready_ids, self.lifecycle.wait_swarm)
-        actions = self.lifecycle.tick(Tick(now, self.swarm_unix(), state, 1 + len(ready_ids), since))
+        if self.lifecycle.phase is Phase.READY:  # the only phase that reads the ready count
+            ready_ids = [n.sysid for n in self.table.fresh(now) if n.flight_state in _READY_STATES]
+            since = self.ready_times.since_s(ready_ids, self.lifecycle.wait_swarm)
+            tick = Tick(now, self.swarm_unix(), state, 1 + len(ready_ids), since)
+        else:
+            tick = Tick(now, self.swarm_unix(), state)
+        actions = self.lifecycle.tick(tick)
         await self._handle(actions)
         if self._exit is not None:
             return
@@ -347,10 +356,14 @@ class AgentRunner:
             self.counters["publish_errors"] += 1
 
     async def _step(self, step: Step) -> None:
-        # publish first, then let every agent woken at this instant publish too
+        # publish first, then let every agent woken at this instant publish too; this publication
+        # takes the place of the scheduled one (the schedule restarts from it): never more than
+        # one period between two states, and not two states per step where dt_s is the period
         self._publish(self.vehicle_state())
+        self._next_publish_s = _next_slot(self.clock.now(), self.publish_period_s, self.clock.now())
         for _ in range(3):
             await asyncio.sleep(0)
+        self._poll_bus()  # the newest states, right before they are used
         t0 = time.perf_counter()
         now = self.clock.now()
         state = self.vehicle_state()

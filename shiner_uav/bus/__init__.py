@@ -55,6 +55,7 @@ def open_bus(
     unix_s: Callable[[], float] = time.time,
     cells: CellGrid | None = None,
     session: Any = None,
+    poll_s: float | None = None,
 ) -> Bus:
     """Open a bus endpoint for `sysid` (None: a ground station).
 
@@ -69,13 +70,16 @@ def open_bus(
     cell_m = 0, keeps today's all-to-all ``state/<sysid>``); then call
     ``bus.set_position(north_m, east_m)`` before each publish. `session`: a shared
     ZenohSession of this process (`open_session`, host mode) instead of a private session
-    (then no config_path; kind "zenoh" only).
+    (then no config_path; kind "zenoh" only). `poll_s`: a private Zenoh session's timed
+    poll of received samples (default 50 ms); a caller that calls ``bus.poll()`` itself
+    at its own ticks sets it longer, so the loop wakes once for both.
     """
     if kind == "zenoh":
         from shiner_uav.bus.zenoh_bus import ZenohBus
 
         raw: Bus = ZenohBus(swarm, sysid, config_path, loop, rx_loss=rx_loss, seed=seed,
-                            cells=None if security is not None and security.secure else cells, session=session)
+                            cells=None if security is not None and security.secure else cells, session=session,
+                            poll_s=poll_s)
     elif kind == "memory":
         if network is None:
             raise BusError("a memory bus needs network=MemoryNetwork(...)")

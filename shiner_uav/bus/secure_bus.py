@@ -102,6 +102,12 @@ class SecureBus(StateRouting):
         for callback in list(callbacks):
             callback(key, body)
 
+    def poll(self) -> None:
+        """Deliver what the inner bus has received now (if it polls; see ZenohBus.poll)."""
+        poll = getattr(self.inner, "poll", None)
+        if poll is not None:
+            poll()
+
     def set_roster(self, roster) -> None:
         """Verify against a new roster from now on (after `keys add` / `keys revoke`)."""
         self.verifier.set_roster(roster)

@@ -45,7 +45,8 @@ class ZenohBus(StateRouting):
 
     `config_path`: a JSON5 file or a profile name under configs/zenoh/ (default "peer"),
     for a private session; or `session`: a shared ZenohSession of this process (then no
-    config_path). `loop`: the asyncio loop the callbacks run on (default: the running loop,
+    config_path). `poll_s`: how often a private session takes received samples when nobody
+    calls `poll` (default zenoh_session.POLL_S). `loop`: the asyncio loop the callbacks run on (default: the running loop,
     or the session's). `max_pending`: the ring of a private session's subscribers (a shared
     session has its own). `cells`: the cell scheme's grid (None: all-to-all). `rx_loss`:
     probability of dropping each received payload (seeded by `seed`; a test fault).
@@ -65,6 +66,7 @@ class ZenohBus(StateRouting):
         seed: int = 0,
         cells: CellGrid | None = None,
         session: ZenohSession | None = None,
+        poll_s: float | None = None,
     ) -> None:
         self.swarm = validate_swarm(swarm)
         self.sysid = sysid
@@ -78,11 +80,14 @@ class ZenohBus(StateRouting):
         self._publishers: OrderedDict[str, tuple[Any, Any]] = OrderedDict()
         self._closed = False
         if session is None:
-            session = ZenohSession(config_path, loop, local_delivery=False, ring_capacity=max_pending)
+            session = ZenohSession(config_path, loop, local_delivery=False, ring_capacity=max_pending,
+                                   **({} if poll_s is None else {"poll_s": poll_s}))
             self._owns_session = True
         else:
             if config_path is not None:
                 raise BusError("pass either a Zenoh config_path or a shared session, not both")
+            if poll_s is not None:
+                raise BusError("poll_s belongs to the shared session (open_session(poll_s=...))")
             if loop is not None and loop is not session.loop:
                 raise BusError("every endpoint of a shared Zenoh session runs on the session's loop")
             self._owns_session = False
@@ -154,6 +159,12 @@ class ZenohBus(StateRouting):
         if not callbacks:
             del self._subs[key_expr]
             self.session._remove_target(key_expr, self)
+
+    def poll(self) -> None:
+        """Deliver what has arrived now, on the loop thread, instead of at the next timed poll
+        (`ZenohSession.poll_now`)."""
+        if not self._closed:
+            self.session.poll_now()
 
     def close(self) -> None:
         """Undeclare this endpoint's publishers and subscriptions (and close a private

@@ -192,9 +192,18 @@ class ZenohSession:
             log.warning("undeclaring the Zenoh subscriber on %s failed: %s", expr, one_line(exc))
 
     # -- receiving: the loop polls the rings ---------------------------------------------
+    def poll_now(self) -> None:
+        """Loop thread: take the waiting samples now (an agent does so at each tick and right
+        before each step, so the step sees the newest states and the loop wakes up once for
+        both); the next timed poll comes poll_s after this one."""
+        if self._polling and not self.closed:
+            self._poll()
+
     def _poll(self) -> None:
         """Loop thread: take every sample waiting in every ring, hand it to its endpoints,
         and come back in poll_s (while anything is declared)."""
+        if self._timer is not None:
+            self._timer.cancel()
         self._timer = None
         if self.closed or not self._declared:
             self._polling = False

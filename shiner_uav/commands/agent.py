@@ -161,6 +161,12 @@ class LogEmitter:
         return f"{head} {kind}: {rest.get('message', rest)}"
 
 
+_BUS_POLL_TICKS = 2.0
+"""The runner polls the bus at every tick (at least resend_hz) and before each step; the
+session's own timed poll is only a backstop, this many tick periods after the last poll, so
+the loop does not wake up a second time for it."""
+
+
 def _limit_malloc_arenas(arenas: int = 2) -> None:
     """glibc: at most `arenas` malloc arenas. Zenoh's many threads call into Python and would
     otherwise each grow an arena of their own (measured: RSS +15 MB over two minutes, then flat)."""
@@ -241,7 +247,8 @@ async def _main(args: argparse.Namespace, cfg: Any) -> int:
     try:
         # the rx-loss fault lives in the bus: every received payload (states, commands) may be lost
         bus = open_bus("zenoh", choice.swarm, args.sysid, config_path=zenoh_cfg, security=choice.security,
-                       rx_loss=args.fault_bus_rx_loss, seed=args.seed * 256 + args.sysid)
+                       rx_loss=args.fault_bus_rx_loss, seed=args.seed * 256 + args.sysid,
+                       poll_s=_BUS_POLL_TICKS / cfg.setpoint.resend_hz)
     except BusError as exc:
         raise ConfigError(f"zenoh: {exc}") from None
     local = LocalSensor(s, clock) if s.source in ("file", "command") else None

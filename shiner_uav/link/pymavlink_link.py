@@ -144,10 +144,15 @@ class PymavlinkLink(StreamRequests, LinkResources):
     def _reset_state(self) -> None:
         self._fields = {f: getattr(VehicleState(), f) for f in VehicleState.__dataclass_fields__}
         self._custom_mode: int | None = None
+        self._snapshot: VehicleState | None = None
 
     def state(self) -> VehicleState:
-        """The latest snapshot (no I/O)."""
-        return VehicleState(**self._fields)
+        """The latest snapshot (no I/O). Frozen, so one object serves every caller until the
+        next message from the vehicle changes a field (the agent asks several times a tick)."""
+        snap = self._snapshot
+        if snap is None:
+            snap = self._snapshot = VehicleState(**self._fields)
+        return snap
 
     @property
     def flavour(self) -> str | None:
@@ -268,6 +273,7 @@ class PymavlinkLink(StreamRequests, LinkResources):
         now = self.clock.now()
         self.last_seen[mtype] = now
         f = self._fields
+        self._snapshot = None  # every message from the vehicle updates some field
         if mtype == "HEARTBEAT":
             flavour = modes.autopilot_flavour(msg.autopilot)
             if flavour is None:  # a GCS or companion reusing the vehicle's sysid and component
@@ -330,6 +336,7 @@ class PymavlinkLink(StreamRequests, LinkResources):
         if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
             self._fields["sensor_value"] = float(value)
             self._fields["sensor_time_s"] = now
+            self._snapshot = None
         else:  # NaN/inf or a non-numeric field: not a reading (the sensor goes stale instead)
             self.counters["bad_values"] += 1
 
