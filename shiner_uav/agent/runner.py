@@ -8,7 +8,11 @@ on the bus at publish_rate_hz (and right before each step, so a swarm stepping t
 uses each other's positions at the step time; the schedule restarts from that one, so a
 state goes out at least once a period and not twice a step). The bus is polled at each
 tick and right before each step (`bus.poll`, where the bus has one): received states are
-handled in the tick's wake-up, and the step uses the newest. Its states and its neighbour table carry
+handled in the tick's wake-up, and the step uses the newest. A secure bus opened with
+`lazy_states` holds states unverified until `bus.verify_pending()`: the runner calls it
+before each step, and at every tick outside swarming (the ready count, the status), so a
+swarming drone checks the signature of each neighbour's newest state once per step, not
+of every state heard (secure_bus.py); staleness is still judged on the receipt time. Its states and its neighbour table carry
 the frame id of its reference point (`wire.frame_id_of`): a neighbour flying around another
 reference point is refused rather than mixed in.
 
@@ -127,6 +131,8 @@ class AgentRunner:
         self._exit: Exit | None = None
         self._sync_frame()
         self._poll_bus: Callable[[], None] = getattr(bus, "poll", None) or (lambda: None)
+        self._verify_pending: Callable[[], int] = getattr(bus, "verify_pending", None) or (lambda: 0)
+        self._delivery_delay_s: Callable[[], float] = lambda: getattr(bus, "delivery_delay_s", 0.0)
         bus.subscribe(self._on_payload)
         self.operator_bus = OperatorBus(self, swarm or bus.swarm, require_authenticated=require_authenticated)  # type: ignore[attr-defined]
 
@@ -134,8 +140,9 @@ class AgentRunner:
 
     def _on_payload(self, key: str, payload: bytes) -> None:
         self._sync_frame()
-        now = self.clock.now()
-        if self.table.offer(key, payload, now, self.swarm_unix()):
+        delay = self._delivery_delay_s()  # a state verified when used was received that long ago
+        now = self.clock.now() - delay
+        if self.table.offer(key, payload, now, self.swarm_unix() - delay):
             sysid = sysid_from_key(key)
             latest = self.table.latest(sysid)
             if latest is not None:
@@ -250,6 +257,8 @@ class AgentRunner:
 
     async def _tick(self) -> None:
         self._poll_bus()  # what arrived since the last tick, in this wake-up (ZenohBus.poll)
+        if self.lifecycle.phase is not Phase.SWARMING:
+            self._verify_pending()  # swarming, the states are verified when a step uses them
         while self._signals and self._exit is None:
             await self._handle(self.lifecycle.signal(self.clock.now(), self._signals.pop(0)))
         now = self.clock.now()
@@ -364,6 +373,7 @@ class AgentRunner:
         for _ in range(3):
             await asyncio.sleep(0)
         self._poll_bus()  # the newest states, right before they are used
+        self._verify_pending()  # a lazy secure bus verifies each neighbour's newest state only now
         t0 = time.perf_counter()
         now = self.clock.now()
         state = self.vehicle_state()

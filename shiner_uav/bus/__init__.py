@@ -56,6 +56,7 @@ def open_bus(
     cells: CellGrid | None = None,
     session: Any = None,
     poll_s: float | None = None,
+    lazy_states: bool = False,
 ) -> Bus:
     """Open a bus endpoint for `sysid` (None: a ground station).
 
@@ -72,7 +73,9 @@ def open_bus(
     ZenohSession of this process (`open_session`, host mode) instead of a private session
     (then no config_path; kind "zenoh" only). `poll_s`: a private Zenoh session's timed
     poll of received samples (default 50 ms); a caller that calls ``bus.poll()`` itself
-    at its own ticks sets it longer, so the loop wakes once for both.
+    at its own ticks sets it longer, so the loop wakes once for both. `lazy_states`
+    (secure buses): states are delivered by ``bus.verify_pending()``, each key's newest
+    genuine one, their signatures checked only then (`shiner_uav.bus.secure_bus`).
     """
     if kind == "zenoh":
         from shiner_uav.bus.zenoh_bus import ZenohBus
@@ -94,7 +97,7 @@ def open_bus(
         return raw
     from shiner_uav.bus.secure_bus import SecureBus
 
-    return SecureBus(raw, swarm, sysid, security, now_s=now_s, unix_s=unix_s, cells=cells)
+    return SecureBus(raw, swarm, sysid, security, now_s=now_s, unix_s=unix_s, cells=cells, lazy_states=lazy_states)
 
 
 def open_session(config_path: Any = None, loop: Any = None, *, poll_s: float | None = None) -> Any:

@@ -46,7 +46,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import OrderedDict
-from typing import Callable, Hashable
+from typing import Callable, Hashable, NamedTuple
 
 from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
@@ -61,7 +61,8 @@ log = logging.getLogger(__name__)
 
 REJECTIONS = ("bad_key", "oversized", "unsigned", "malformed", "unknown_sender", "revoked", "replayed",
               "late", "early", "rate_limited", "bad_signature")
-COUNTER_NAMES = ("verified", "decimated", *REJECTIONS)
+NOT_REJECTIONS = ("verified", "decimated", "superseded")
+COUNTER_NAMES = (*NOT_REJECTIONS, *REJECTIONS)
 
 
 class Rejected(Exception):
@@ -130,6 +131,22 @@ class Signer:
         head_and_body = envelope.head(self.next_stamp()) + body
         self.signed += 1
         return head_and_body + self._key.sign(envelope.signed_bytes(key, head_and_body))
+
+
+class Candidate(NamedTuple):
+    """A signed payload that passed every check of `Verifier.precheck`, its signature not yet
+    verified (`Verifier.complete`); received on `key` at monotonic `received_s`."""
+
+    key: str
+    channel: str
+    logical: str
+    sender: Hashable
+    stamp_us: int
+    head_and_body: bytes
+    body: bytes
+    signature: bytes
+    received_s: float
+    received_unix_s: float
 
 
 class _Bucket:
@@ -250,6 +267,11 @@ class Verifier:
     def verify(self, key: str, payload: bytes, now_s: float, now_unix_s: float) -> bytes:
         """The message inside `payload` received on `key` at monotonic `now_s`, if genuine;
         raises Rejected (and counts it) otherwise."""
+        return self.complete(self.precheck(key, payload, now_s, now_unix_s), now_s)
+
+    def precheck(self, key: str, payload: bytes, now_s: float, now_unix_s: float) -> Candidate:
+        """Every check but the signature (and the rate limit that guards it), at receipt:
+        the cheap refusals are counted at once, the rest waits for `complete`."""
         try:
             parsed = parse_key(key, self.swarm)
         except WireError:
@@ -273,6 +295,21 @@ class Verifier:
         verdict = self.clocks.check(sender, stamp_us / 1e6, now_s)
         if verdict is not None:
             raise self._reject(verdict)
+        return Candidate(key, parsed.channel, logical, sender, stamp_us, head_and_body, body, signature, now_s, now_unix_s)
+
+    def complete(self, cand: Candidate, now_s: float) -> bytes:
+        """The body of a candidate that passed `precheck` (at `cand.received_s`), once its
+        signature verifies; `now_s` is the time of this check (the rate limit runs on it).
+        Raises Rejected otherwise. Only here does anything change: the stamp window and the
+        sender's clock estimate take the candidate's receipt times."""
+        logical, sender, stamp_us = cand.logical, cand.sender, cand.stamp_us
+        last = self._last_stamp.get(logical)
+        if last is not None and stamp_us <= last:
+            raise self._reject("replayed")  # another message of that key was verified meanwhile
+        public_key = self._keys.get(sender)
+        if public_key is None:  # revoked since its receipt
+            raise self._reject("revoked" if sender in self._revoked else "unknown_sender")
+        key, head_and_body, body, signature = cand.key, cand.head_and_body, cand.body, cand.signature
         if self.min_interval_s > 0 and now_s - self._last_verified_s.get(logical, -1e18) < self.min_interval_s:
             self.counters["decimated"] += 1
             raise Rejected("decimated")
@@ -289,18 +326,19 @@ class Verifier:
                 shared.add(self._raw_keys[sender], signed, signature)
         self._last_stamp[logical] = stamp_us
         self._last_verified_s[logical] = now_s
+        rx_s, rx_unix_s = cand.received_s, cand.received_unix_s
         was_large = self.clocks.counters["large_offset"]
-        self.clocks.accept(sender, stamp_us / 1e6, now_s, now_unix_s)
+        self.clocks.accept(sender, stamp_us / 1e6, rx_s, rx_unix_s)
         if self.clocks.counters["large_offset"] != was_large:
             log.warning("clock of %s is %.1f s off this computer's clock (signing stamps); still heard",
                         sender if sender == OPERATOR else f"sysid {sender}",
-                        self.clocks.offset_s(sender, now_s, now_unix_s) or 0.0)
+                        self.clocks.offset_s(sender, rx_s, rx_unix_s) or 0.0)
         self.counters["verified"] += 1
         return body
 
     def rejected_total(self) -> int:
         """All refusals so far (for a status message's `rejected`)."""
-        return sum(v for k, v in self.counters.items() if k not in ("verified", "decimated"))
+        return sum(v for k, v in self.counters.items() if k not in NOT_REJECTIONS)
 
 
 class BusSecurity:

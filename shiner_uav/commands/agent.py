@@ -248,7 +248,7 @@ async def _main(args: argparse.Namespace, cfg: Any) -> int:
         # the rx-loss fault lives in the bus: every received payload (states, commands) may be lost
         bus = open_bus("zenoh", choice.swarm, args.sysid, config_path=zenoh_cfg, security=choice.security,
                        rx_loss=args.fault_bus_rx_loss, seed=args.seed * 256 + args.sysid,
-                       poll_s=_BUS_POLL_TICKS / cfg.setpoint.resend_hz)
+                       poll_s=_BUS_POLL_TICKS / cfg.setpoint.resend_hz, lazy_states=True)
     except BusError as exc:
         raise ConfigError(f"zenoh: {exc}") from None
     local = LocalSensor(s, clock) if s.source in ("file", "command") else None

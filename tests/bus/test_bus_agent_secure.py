@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import asyncio
 
+import pytest
+
 from shiner_uav.agent.lifecycle import Phase
 from shiner_uav.agent.runner import AgentRunner
 from shiner_uav.bus import open_bus
@@ -25,23 +27,24 @@ from .secure_helpers import Swarm
 START = {1: (0.0, 0.0, 0.0), 2: (5.0, 2.0, 0.0), 3: (-3.0, 4.0, 0.0)}
 
 
-def _swarm(clock, net, cfg, swarm):
+def _swarm(clock, net, cfg, swarm, lazy_states=False):
     runners, events = {}, {}
     for s, ned in START.items():
         bus = open_bus("memory", "test", s, network=net, security=swarm.security(s), now_s=clock.now,
-                       unix_s=swarm.unix_s(s))
+                       unix_s=swarm.unix_s(s), lazy_states=lazy_states)
         events[s] = []
         runners[s] = AgentRunner(cfg, s, FakeLink(clock, REFERENCE, start_ned=ned), bus, clock, steps=6,
                                  emit=events[s].append, unix_time=swarm.unix_s(s), require_authenticated=True)
     return runners, events
 
 
-def test_three_agents_take_off_on_the_signed_go_fly_signed_and_ignore_a_phantom_and_forged_gos():
+@pytest.mark.parametrize("lazy_states", [False, True], ids=["verified-at-receipt", "verified-when-used"])
+def test_three_agents_take_off_on_the_signed_go_fly_signed_and_ignore_a_phantom_and_forged_gos(lazy_states):
     async def main():
         clock, net = FakeClock(), MemoryNetwork()
         cfg = base_config(reference=None)  # as shipped: the reference point comes with the go
         swarm = Swarm("test", [1, 2, 3], clock, offsets={3: 5.0})
-        runners, events = _swarm(clock, net, cfg, swarm)
+        runners, events = _swarm(clock, net, cfg, swarm, lazy_states)
         ground = GroundStation(open_bus("memory", "test", None, network=net, security=swarm.security("operator"),
                                         now_s=clock.now, unix_s=swarm.unix_s("operator")),
                                "test", now_s=clock.now, unix_s=swarm.unix_s("operator"))
@@ -83,6 +86,8 @@ def test_three_agents_take_off_on_the_signed_go_fly_signed_and_ignore_a_phantom_
         ops = [e for e in events[s] if e.get("event") == "operator"]
         assert [(e["kind"], e["accepted"]) for e in ops] == [("go", True)]
         assert runner.operator_bus.counters["acks"] == 1
+        if lazy_states:  # swarming, only the states the steps used were verified (dt > publish period)
+            assert runner.bus.counters["superseded"] > 0 and runner.bus.pending <= 2
 
 
 def test_a_go_far_from_the_vehicle_is_refused_by_the_hard_limit_naming_the_distance():
