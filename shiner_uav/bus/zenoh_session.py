@@ -195,8 +195,10 @@ class ZenohSession:
     def poll_now(self) -> None:
         """Loop thread: take the waiting samples now (an agent does so at each tick and right
         before each step, so the step sees the newest states and the loop wakes up once for
-        both); the next timed poll comes poll_s after this one."""
-        if self._polling and not self.closed:
+        both); the next timed poll comes poll_s after this one. Private sessions only: a
+        session shared by many agents keeps its timed poll (one poll of every ring per
+        agent tick would grow with the square of the agents)."""
+        if self._polling and not self.closed and not self.local_delivery:
             self._poll()
 
     def _poll(self) -> None:

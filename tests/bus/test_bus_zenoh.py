@@ -423,3 +423,38 @@ def test_monitor_with_a_keyring_verifies_and_counts(tmp_path):
     reports = [json.loads(line) for line in out.splitlines()]
     assert {n["sysid"] for r in reports for n in r["neighbours"]} == {7}
     assert reports[-1]["security"]["verified"] > 0 and reports[-1]["security"]["unsigned"] > 0
+
+
+def test_poll_delivers_at_once_and_the_timed_poll_is_only_a_backstop():
+    """An agent polls its bus at its ticks (ZenohBus.poll): with a long timed poll nothing is
+    delivered until it does, and then everything received is, on the loop thread."""
+    async def main():
+        swarm = unique_swarm()
+        a = open_bus("zenoh", swarm, 1)
+        b = open_bus("zenoh", swarm, 2, poll_s=30.0)
+        got: list[int] = []
+        b.subscribe(lambda k, p: got.append(threading.get_ident()))
+        try:
+            deadline = time.monotonic() + TIMEOUT_S
+            seq = 0
+            while not got and time.monotonic() < deadline:  # discovery
+                seq += 1
+                a.publish(state(1, seq))
+                await asyncio.sleep(0.05)
+                b.poll()
+            assert got, "never heard"
+            before = len(got)
+            for _ in range(5):
+                seq += 1
+                a.publish(state(1, seq))
+                await asyncio.sleep(0.05)
+            await asyncio.sleep(0.2)
+            assert len(got) == before  # the 30 s timer did not fire: nothing delivered yet
+            b.poll()
+            assert len(got) == before + 5
+            assert set(got) == {threading.get_ident()}
+        finally:
+            a.close()
+            b.close()
+
+    asyncio.run(main())
