@@ -9,7 +9,10 @@ jitter p99 < 20 ms.
 
 Security: with `--secure on` the agent runs with its keyring bundle (every state, status and
 ack it sends is signed, every neighbour state verified against the roster) and each neighbour
-signs its states with its own key; `off` is the unsigned baseline (--insecure). Each
+signs its states with its own key; `off` is the unsigned baseline (--insecure). A swarming
+agent verifies the newest state of each neighbour when a step uses it (lazy states, see
+shiner_uav.bus.secure_bus): with dt 0.2 s and neighbours at 5 Hz that is every state, with
+the shipped dt 1.0 s (`--dt 1.0`) one in five, the others superseded unverified. Each
 (neighbours, security) pair is one run; the CPU share of a signed run is also printed as a
 ratio to the unsigned run with as many neighbours, measured by this same process.
 """
@@ -199,6 +202,7 @@ def run_bench(duration_s: float = 30.0, dt_s: float = 0.5, port: int = 17900, ne
             "neighbour_age_p50_ms": float(np.percentile(ages, 50)) if len(ages) else float("nan"),
             "neighbour_age_p99_ms": float(np.percentile(ages, 99)) if len(ages) else float("nan"),
             "verified": float(stats.get("bus", {}).get("verified", 0)),
+            "superseded": float(stats.get("bus", {}).get("superseded", 0)),
             "rejected": float(stats.get("bus", {}).get("rejected", 0)),
             "received": float(stats.get("neighbours", {}).get("accepted", 0)),
         }
@@ -264,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"one agent, 10 Hz telemetry, {n} neighbours at 5 Hz, bus {'signed' if sec == 'on' else 'unsigned'},"
                   f" dt {args.dt:g} s, {figures['swarming_s']:.0f} s swarming, {figures['steps']:.0f} steps, "
                   f"{figures['neighbours_per_step']:.1f} neighbours used per step, {figures['verified']:.0f} "
-                  f"signatures verified; load average {figures['load_start']:.1f} -> {figures['load_end']:.1f} on "
+                  f"signatures verified ({figures['superseded']:.0f} states superseded unverified); load average {figures['load_start']:.1f} -> {figures['load_end']:.1f} on "
                   f"{os.cpu_count()} cores (other processes' load shows up as step and jitter outliers)")
             for name, value, target, ok in _rows(figures):
                 print(f"  {name:<24} {value:>12}  {target:<10} {'' if not target else ('ok' if ok else 'MISSED')}")
