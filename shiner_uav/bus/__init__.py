@@ -73,7 +73,8 @@ def open_bus(
     ZenohSession of this process (`open_session`, host mode) instead of a private session
     (then no config_path; kind "zenoh" only). `poll_s`: a private Zenoh session's timed
     poll of received samples (default 50 ms); a caller that calls ``bus.poll()`` itself
-    at its own ticks sets it longer, so the loop wakes once for both. `lazy_states`
+    at its own ticks sets it longer, so the loop wakes once for both (ignored with a
+    shared `session`, which keeps its own timed poll). `lazy_states`
     (secure buses): states are delivered by ``bus.verify_pending()``, each key's newest
     genuine one, their signatures checked only then (`shiner_uav.bus.secure_bus`).
     """
@@ -82,7 +83,7 @@ def open_bus(
 
         raw: Bus = ZenohBus(swarm, sysid, config_path, loop, rx_loss=rx_loss, seed=seed,
                             cells=None if security is not None and security.secure else cells, session=session,
-                            poll_s=poll_s)
+                            poll_s=poll_s if session is None else None)  # a shared session polls on its own
     elif kind == "memory":
         if network is None:
             raise BusError("a memory bus needs network=MemoryNetwork(...)")
