@@ -12,7 +12,9 @@ handled in the tick's wake-up, and the step uses the newest. A secure bus opened
 `lazy_states` holds states unverified until `bus.verify_pending()`: the runner calls it
 before each step, and at every tick outside swarming (the ready count, the status), so a
 swarming drone checks the signature of each neighbour's newest state once per step, not
-of every state heard (secure_bus.py); staleness is still judged on the receipt time. Its states and its neighbour table carry
+of every state heard (secure_bus.py); with steps longer than half the staleness it also
+does so every half staleness, so the table stays fresh between steps. Staleness is still
+judged on the receipt time. Its states and its neighbour table carry
 the frame id of its reference point (`wire.frame_id_of`): a neighbour flying around another
 reference point is refused rather than mixed in.
 
@@ -133,6 +135,7 @@ class AgentRunner:
         self._poll_bus: Callable[[], None] = getattr(bus, "poll", None) or (lambda: None)
         self._verify_pending: Callable[[], int] = getattr(bus, "verify_pending", None) or (lambda: 0)
         self._delivery_delay_s: Callable[[], float] = lambda: getattr(bus, "delivery_delay_s", 0.0)
+        self._verified_s = -math.inf  # when the bus last verified its pending states
         bus.subscribe(self._on_payload)
         self.operator_bus = OperatorBus(self, swarm or bus.swarm, require_authenticated=require_authenticated)  # type: ignore[attr-defined]
 
@@ -257,8 +260,11 @@ class AgentRunner:
 
     async def _tick(self) -> None:
         self._poll_bus()  # what arrived since the last tick, in this wake-up (ZenohBus.poll)
-        if self.lifecycle.phase is not Phase.SWARMING:
-            self._verify_pending()  # swarming, the states are verified when a step uses them
+        if self.lifecycle.phase is not Phase.SWARMING or \
+                self.clock.now() - self._verified_s >= self.cfg.bus.staleness_s / 2:
+            # swarming, states are verified when a step uses them (and at least every half
+            # staleness, so the table, the status and `swarm status` stay fresh between long steps)
+            self._verify_states()
         while self._signals and self._exit is None:
             await self._handle(self.lifecycle.signal(self.clock.now(), self._signals.pop(0)))
         now = self.clock.now()
@@ -287,6 +293,10 @@ class AgentRunner:
                 self._next_publish_s = _next_slot(self._next_publish_s, self.publish_period_s, now)
         if self.lifecycle.setpoint != "none" and now >= self._next_send_s - 1e-9:
             self._send_setpoint(now)
+
+    def _verify_states(self) -> None:
+        self._verified_s = self.clock.now()
+        self._verify_pending()
 
     async def _handle(self, actions: list) -> None:
         for action in actions:
@@ -373,7 +383,7 @@ class AgentRunner:
         for _ in range(3):
             await asyncio.sleep(0)
         self._poll_bus()  # the newest states, right before they are used
-        self._verify_pending()  # a lazy secure bus verifies each neighbour's newest state only now
+        self._verify_states()  # a lazy secure bus verifies each neighbour's newest state only now
         t0 = time.perf_counter()
         now = self.clock.now()
         state = self.vehicle_state()

@@ -115,3 +115,31 @@ def test_a_go_far_from_the_vehicle_is_refused_by_the_hard_limit_naming_the_dista
     details = [a.detail for a in result.acks.values()]
     assert all(" m from the reference point" in d and "max_distance_m = 1000 m" in d for d in details), details
     assert all(p is Phase.WAITING_GO for p in phases)
+
+
+def test_lazy_states_keep_the_table_fresh_between_long_steps():
+    """Steps of 4 s, longer than the 2 s staleness: the swarming agent still verifies its
+    neighbours' newest states every half staleness, so they stay fresh between steps."""
+    async def main():
+        clock, net = FakeClock(), MemoryNetwork()
+        cfg = base_config(rule={"dt_s": 4.0})
+        swarm = Swarm("test", [1, 2, 3], clock)
+        runners, events = _swarm(clock, net, cfg, swarm, lazy_states=True)
+        for r in runners.values():
+            r.lifecycle.go_now = True
+        tasks = {s: asyncio.ensure_future(r.run()) for s, r in runners.items()}
+        fresh_counts = []
+        for _ in range(int(60 / 0.05)):
+            await drive(clock, 0.05, tick_s=0.05)
+            r1 = runners[1]
+            if r1.lifecycle.phase is Phase.SWARMING and r1.counters["steps"] >= 1:
+                fresh_counts.append(len(r1.table.fresh(clock.now())))
+            if all(t.done() for t in tasks.values()):
+                break
+        return runners, tasks, events, fresh_counts
+
+    runners, tasks, events, fresh_counts = asyncio.run(main())
+    assert fresh_counts and min(fresh_counts) == 2, fresh_counts
+    steps = [e for e in events[1] if e.get("event") == "step"]
+    assert steps and all(st["neighbours"] == 2 for st in steps)
+    assert runners[1].bus.counters["superseded"] > 0
