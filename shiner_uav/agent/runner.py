@@ -5,7 +5,16 @@ advances the lifecycle, executes its actions (link commands as tasks, rule steps
 re-sends the current setpoint (so GUID_TIMEOUT / COM_OF_LOSS_T never fire while
 healthy; nothing is sent while the lifecycle says "none") and publishes its own state
 on the bus at publish_rate_hz (and right before each step, so a swarm stepping together
-uses each other's positions at the step time). Its states and its neighbour table carry
+uses each other's positions at the step time; the schedule restarts from that one, so a
+state goes out at least once a period and not twice a step). The bus is polled at each
+tick and right before each step (`bus.poll`, where the bus has one): received states are
+handled in the tick's wake-up, and the step uses the newest. A secure bus opened with
+`lazy_states` holds states unverified until `bus.verify_pending()`: the runner calls it
+before each step, and at every tick outside swarming (the ready count, the status), so a
+swarming drone checks the signature of each neighbour's newest state once per step, not
+of every state heard (secure_bus.py); with steps longer than half the staleness it also
+does so every half staleness, so the table stays fresh between steps. Staleness is still
+judged on the receipt time. Its states and its neighbour table carry
 the frame id of its reference point (`wire.frame_id_of`): a neighbour flying around another
 reference point is refused rather than mixed in.
 
@@ -123,6 +132,10 @@ class AgentRunner:
         self._had_neighbours: bool | None = None
         self._exit: Exit | None = None
         self._sync_frame()
+        self._poll_bus: Callable[[], None] = getattr(bus, "poll", None) or (lambda: None)
+        self._verify_pending: Callable[[], int] = getattr(bus, "verify_pending", None) or (lambda: 0)
+        self._delivery_delay_s: Callable[[], float] = lambda: getattr(bus, "delivery_delay_s", 0.0)
+        self._verified_s = -math.inf  # when the bus last verified its pending states
         bus.subscribe(self._on_payload)
         self.operator_bus = OperatorBus(self, swarm or bus.swarm, require_authenticated=require_authenticated)  # type: ignore[attr-defined]
 
@@ -130,8 +143,9 @@ class AgentRunner:
 
     def _on_payload(self, key: str, payload: bytes) -> None:
         self._sync_frame()
-        now = self.clock.now()
-        if self.table.offer(key, payload, now, self.swarm_unix()):
+        delay = self._delivery_delay_s()  # a state verified when used was received that long ago
+        now = self.clock.now() - delay
+        if self.table.offer(key, payload, now, self.swarm_unix() - delay):
             sysid = sysid_from_key(key)
             latest = self.table.latest(sysid)
             if latest is not None:
@@ -245,15 +259,25 @@ class AgentRunner:
         return max(0.0, wake - now)
 
     async def _tick(self) -> None:
+        self._poll_bus()  # what arrived since the last tick, in this wake-up (ZenohBus.poll)
+        if self.lifecycle.phase is not Phase.SWARMING or \
+                self.clock.now() - self._verified_s >= self.cfg.bus.staleness_s / 2:
+            # swarming, states are verified when a step uses them (and at least every half
+            # staleness, so the table, the status and `swarm status` stay fresh between long steps)
+            self._verify_states()
         while self._signals and self._exit is None:
             await self._handle(self.lifecycle.signal(self.clock.now(), self._signals.pop(0)))
         now = self.clock.now()
         state = self.vehicle_state()
         self._track_clock(state)
         self._track_statustext(state)
-        ready_ids = [n.sysid for n in self.table.fresh(now) if n.flight_state in _READY_STATES]
-        since = self.ready_times.since_s(ready_ids, self.lifecycle.wait_swarm)
-        actions = self.lifecycle.tick(Tick(now, self.swarm_unix(), state, 1 + len(ready_ids), since))
+        if self.lifecycle.phase is Phase.READY:  # the only phase that reads the ready count
+            ready_ids = [n.sysid for n in self.table.fresh(now) if n.flight_state in _READY_STATES]
+            since = self.ready_times.since_s(ready_ids, self.lifecycle.wait_swarm)
+            tick = Tick(now, self.swarm_unix(), state, 1 + len(ready_ids), since)
+        else:
+            tick = Tick(now, self.swarm_unix(), state)
+        actions = self.lifecycle.tick(tick)
         await self._handle(actions)
         if self._exit is not None:
             return
@@ -269,6 +293,10 @@ class AgentRunner:
                 self._next_publish_s = _next_slot(self._next_publish_s, self.publish_period_s, now)
         if self.lifecycle.setpoint != "none" and now >= self._next_send_s - 1e-9:
             self._send_setpoint(now)
+
+    def _verify_states(self) -> None:
+        self._verified_s = self.clock.now()
+        self._verify_pending()
 
     async def _handle(self, actions: list) -> None:
         for action in actions:
@@ -348,10 +376,15 @@ class AgentRunner:
             self.counters["publish_errors"] += 1
 
     async def _step(self, step: Step) -> None:
-        # publish first, then let every agent woken at this instant publish too
+        # publish first, then let every agent woken at this instant publish too; this publication
+        # takes the place of the scheduled one (the schedule restarts from it): never more than
+        # one period between two states, and not two states per step where dt_s is the period
         self._publish(self.vehicle_state())
+        self._next_publish_s = _next_slot(self.clock.now(), self.publish_period_s, self.clock.now())
         for _ in range(3):
             await asyncio.sleep(0)
+        self._poll_bus()  # the newest states, right before they are used
+        self._verify_states()  # a lazy secure bus verifies each neighbour's newest state only now
         t0 = time.perf_counter()
         now = self.clock.now()
         state = self.vehicle_state()
