@@ -64,10 +64,12 @@ def _children_once_swarming(driver: subprocess.Popen, out: Path, vehicles: int, 
 def test_stand_in_run_is_clean_and_complete(tiny_scenario: Path, tmp_path: Path) -> None:
     summary = run_field(load_scenario(tiny_scenario), stand_in_options(tmp_path / "out", 0))
     assert summary["exit_code"] == 0, summary["exit_reason"]
-    assert summary["landed"] == 4 and summary["steps_reported"] == 40
+    # the operator's land goes out once every agent reported step T - 1; stepping every 0.2 s, a
+    # stand-in may fly a step or two more before it arrives on a loaded machine (never fewer)
+    assert summary["landed"] == 4 and 40 <= summary["steps_reported"] <= 4 * 13
     for name in ("summary.json", "report.md", "snapshots.png", "convergence.png", "tracks.png", "agent.toml"):
         assert (tmp_path / "out" / name).is_file(), name
-    assert (tmp_path / "out" / "agents" / "3" / "agent.log").read_text().count('"step"') == 10
+    assert 10 <= (tmp_path / "out" / "agents" / "3" / "agent.log").read_text().count('"step"') <= 13
 
 
 def test_agent_death_fails_the_run_but_the_others_fly_on_and_nothing_is_left(tiny_scenario: Path,
