@@ -36,10 +36,15 @@ def test_quick_scenario_flies_lands_and_converges(tmp_path: Path) -> None:
     lo, hi = summary["verdict"]["converged"]["threshold"]
     assert lo <= summary["median_distance_end_m"] <= hi
     assert summary["positions_source"] == "truth"
-    assert summary["steps_reported"] == 6 * 12
+    # the operator's land goes out once the slowest agent reported step T - 1 = 11; agents that
+    # took off a little earlier may fly a step or two more before it arrives, never fewer, and
+    # every step flown is in both the agent's record and its log
+    records = summary["records"].values()
+    assert all(r["problems"] == [] and 12 <= r["record_steps"] <= 14 for r in records), summary["records"]
+    assert all(r["log_steps"] == r["record_steps"] for r in records), summary["records"]
+    assert summary["steps_reported"] == sum(r["record_steps"] for r in records)
     assert set(summary["fraction_within"]) == {"5", "10", "15"}
     assert summary["sim_envelope"]["seeds"] == 401
-    assert all(r["problems"] == [] and r["record_steps"] == 12 for r in summary["records"].values())
     for name in ("report.md", "snapshots.png", "convergence.png", "tracks.png", "agent.toml", "mock/truth-0.csv",
                  "mock/events-0.jsonl", "agents/1/agent.log"):
         assert (out / name).is_file(), name
