@@ -12,8 +12,9 @@ or own position/sensor stale) and failsafe (hands off: a pilot or the autopilot'
 took over, or the autopilot's heartbeat was lost).
 
 The parts: health.py judges the vehicle, hard_limits.py the start, ground.py the phases on the
-ground, flight.py those in the air, operator.py the operator's commands; machine.py holds the
-state they share.
+ground, flight.py the nominal ones in the air, flight_safety.py the checks in the air with the
+hold and failsafe phases, operator.py the operator's commands; machine.py holds the state they
+share.
 
 `setpoint` tells the runner what to stream: "none" (send nothing), "zero" (zero velocity),
 "layer" (hover, vertical towards the altitude layer), "rule" (the last step's velocity).
@@ -112,6 +113,8 @@ class Lifecycle(OperatorCommands):
             self._retries = 0
             if name in _GROUND_COMMANDS:
                 self._ground_success(name, now_s, out)
+            elif name == "reconnect":
+                self._after_reconnect(now_s, out)
             else:
                 self._flight_success(name, now_s, out)
             return out

@@ -1,6 +1,6 @@
 """The lifecycle's state and the helpers every part of it uses (issuing commands, entering a
-phase, beginning the end action, finishing). The phases live in ground.py and flight.py, the
-operator's commands in operator.py; lifecycle.py puts them together."""
+phase, beginning the end action, finishing). The phases live in ground.py, flight.py and
+flight_safety.py, the operator's commands in operator.py; lifecycle.py puts them together."""
 
 from __future__ import annotations
 

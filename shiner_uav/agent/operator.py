@@ -34,7 +34,7 @@ from shiner_uav.agent.actions import (
     Log,
     Phase,
 )
-from shiner_uav.agent.flight import FlightPhases
+from shiner_uav.agent.flight_safety import FlightSafety
 from shiner_uav.agent.hard_limits import position_problem
 from shiner_uav.agent.health import airborne, ground_missing
 from shiner_uav.core.geodesy import GeoPoint
@@ -42,7 +42,7 @@ from shiner_uav.core.geodesy import GeoPoint
 Answer = tuple[bool, str]
 
 
-class OperatorCommands(FlightPhases):
+class OperatorCommands(FlightSafety):
     """Lifecycle.operator and one method per command kind."""
 
     def operator(self, kind: str, now_s: float, reference: GeoPoint | None = None,
