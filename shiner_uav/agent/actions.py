@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum
+from typing import Any, Callable
 
 from shiner_uav.bus.wire import FlightState
 from shiner_uav.link.base import VehicleState
@@ -80,6 +81,9 @@ class Log:
     """A log event: {"event": "phase"|"failsafe"|"info"|"waiting"|"operator", ...}."""
 
     fields: dict
+
+
+Emit = Callable[[dict[str, Any]], None]  # where the runner's events go (Log fields, steps, stats)
 
 
 @dataclass(frozen=True)
