@@ -6,8 +6,19 @@ Positions are WGS-84 (degrees, metres AMSL); velocities NED in m/s; every
 
 from __future__ import annotations
 
+import math
+import struct
+import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
+
+OWN_COMPONENT = 191  # MAV_COMP_ID_ONBOARD_COMPUTER: both backends speak as the companion computer
+AUTOPILOT_COMPONENT = 1
+HEARTBEAT_PERIOD_S = 1.0
+MAV_RESULT_ACCEPTED = 0
+NO_ACK = -1  # command_long's result when no COMMAND_ACK came
+TYPE_MASK_VELOCITY = 3527  # 0x0DC7: use vx, vy, vz only (no position, accel, yaw, yaw rate)
 
 
 class LinkError(Exception):
@@ -166,12 +177,32 @@ def clean_statustext(raw: object) -> str:
     return "".join(ch if ch.isprintable() else " " for ch in text).strip()[:120]
 
 
+def check_velocity_ned(vn_mps: float, ve_mps: float, vd_mps: float) -> None:
+    """ValueError naming the component unless each velocity is finite and below 1000 m/s."""
+    for name, value in (("vn_mps", vn_mps), ("ve_mps", ve_mps), ("vd_mps", vd_mps)):
+        if not math.isfinite(value) or abs(value) >= 1000.0:
+            raise ValueError(f"{name} must be finite and below 1000 m/s, got {value}")
+
+
 class LinkResources:
     """What both backends hold and release alike: transport, tlog, waiters; `async with` support."""
 
+    tlog_path: Path | None
     _transport: Any
     _tlog: Any
     _waiters: Any
+
+    def _open_tlog(self) -> None:
+        """Open the tlog for appending (its folder made), if one was asked for."""
+        if self.tlog_path is not None:
+            self.tlog_path.parent.mkdir(parents=True, exist_ok=True)
+            self._tlog = open(self.tlog_path, "ab")
+
+    def _tlog_write(self, packet: bytes) -> None:
+        """One packet into the tlog after its receipt time (8 bytes, big-endian microseconds since
+        the Unix epoch: the .tlog layout MAVProxy and Mission Planner read)."""
+        if self._tlog is not None:
+            self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(packet))
 
     async def _release_io(self) -> None:
         """Close the transport and the tlog, and wake every waiter (the link is closing)."""

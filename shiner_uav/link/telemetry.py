@@ -18,7 +18,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from shiner_uav.link.base import LinkError, clean_statustext, is_arming_text, is_failsafe_text
+from shiner_uav.link.base import (MAV_RESULT_ACCEPTED, NO_ACK, LinkError, clean_statustext, is_arming_text,
+                                  is_failsafe_text)
 from shiner_uav.link.modes import ARDUPILOT, PX4, result_name
 
 log = logging.getLogger(__name__)
@@ -29,8 +30,6 @@ MAV_DATA_STREAM_EXTRA3 = 12
 MAV_DATA_STREAM_ALL = 0
 MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_RESULT_ACCEPTED = 0
-NO_ACK = -1
 
 
 @dataclass(frozen=True)
@@ -71,11 +70,14 @@ def check_rates(rate_hz: float, status_rate_hz: float | None) -> float:
     return float(status)
 
 
+def is_reading(value: Any) -> bool:
+    """Whether a decoded field is a real number (not NaN/inf, not a bool, not text)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def _int(get: Callable[[str], Any], name: str) -> int | None:
     value = get(name)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        return None
-    return int(value)
+    return int(value) if is_reading(value) else None
 
 
 class StatustextChunks:
