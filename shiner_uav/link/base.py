@@ -11,7 +11,13 @@ import struct
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+if TYPE_CHECKING:
+    from shiner_uav.clock import Clock
+    from shiner_uav.link.plausibility import PositionFilter
+    from shiner_uav.link.telemetry import StatustextChunks
+    from shiner_uav.link.waiters import Waiters
 
 OWN_COMPONENT = 191  # MAV_COMP_ID_ONBOARD_COMPUTER: both backends speak as the companion computer
 AUTOPILOT_COMPONENT = 1
@@ -184,13 +190,35 @@ def check_velocity_ned(vn_mps: float, ve_mps: float, vd_mps: float) -> None:
             raise ValueError(f"{name} must be finite and below 1000 m/s, got {value}")
 
 
-class LinkResources:
+class LinkAttributes:
+    """What each backend's __init__ sets and its mixins (decoding, commands, the raw channel) read."""
+
+    sysid: int
+    clock: Clock
+    sensor: SensorSpec
+    counters: dict[str, int]
+    position_filter: PositionFilter
+    last_seen: dict[str, float]  # message name -> receipt time on the link clock
+    home_amsl_m: float | None
+    command_timeout_s: float
+    mode_confirm_timeout_s: float
+    _fields: dict[str, Any]  # the VehicleState fields, updated in place
+    _waiters: Waiters
+    _chunks: StatustextChunks
+    _sensor_msg: str  # a message-kind sensor's message name, or ""
+    _transport: Any
+    _tlog: Any
+
+    @property
+    def flavour(self) -> str | None:
+        """The autopilot flavour from the vehicle's HEARTBEAT ("ardupilot" | "px4"), None before one."""
+        return self._fields["autopilot"]
+
+
+class LinkResources(LinkAttributes):
     """What both backends hold and release alike: transport, tlog, waiters; `async with` support."""
 
     tlog_path: Path | None
-    _transport: Any
-    _tlog: Any
-    _waiters: Any
 
     def _open_tlog(self) -> None:
         """Open the tlog for appending (its folder made), if one was asked for."""

@@ -13,15 +13,11 @@ from __future__ import annotations
 import asyncio
 import json
 import math
-from typing import Any, Awaitable, Callable, TypeVar
+from typing import Any, Awaitable, Callable
 
-from shiner_uav.clock import Clock
 from shiner_uav.link import modes
 from shiner_uav.link.base import (AUTOPILOT_COMPONENT, MAV_RESULT_ACCEPTED, NO_ACK, OWN_COMPONENT, TYPE_MASK_VELOCITY,
-                                  CommandRejected, LinkError, check_velocity_ned)
-from shiner_uav.link.waiters import Waiters
-
-T = TypeVar("T")
+                                  CommandRejected, LinkAttributes, LinkError, check_velocity_ned)
 
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_NAV_TAKEOFF = 22
@@ -38,21 +34,12 @@ def _mav_result_of(result_name: str) -> int:
             "CONNECTION_ERROR": NO_ACK}.get(result_name, 4)
 
 
-class MavsdkCommands:
-    """The VehicleLink commands over MAVSDK. The link provides: sysid, clock, flavour, setpoints,
-    counters, command_timeout_s, mode_confirm_timeout_s, _fields, _waiters, _system, _plugins,
-    _heading_deg, _offboard_yaw_deg, _setpoint (m/s NED), _t0 (clock s at open), _timed and
-    _threadsafe."""
+class MavsdkCommands(LinkAttributes):
+    """The VehicleLink commands over MAVSDK. Besides LinkAttributes the link provides: setpoints,
+    _system, _plugins, _heading_deg, _offboard_yaw_deg (degrees), _setpoint (the last one, m/s NED),
+    _t0 (link clock s at open), _timed and _threadsafe."""
 
-    sysid: int
-    clock: Clock
-    flavour: str | None
     setpoints: str
-    counters: dict[str, int]
-    command_timeout_s: float
-    mode_confirm_timeout_s: float
-    _fields: dict[str, Any]
-    _waiters: Waiters
     _system: Any
     _plugins: dict[str, Any]
     _heading_deg: float

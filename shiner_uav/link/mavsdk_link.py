@@ -98,10 +98,6 @@ class MavsdkLink(MavsdkCommands, MavsdkTelemetry, RawChannel, StreamRequests, Li
         """The latest snapshot (no I/O)."""
         return VehicleState(**self._fields)
 
-    @property
-    def flavour(self) -> str | None:
-        return self._fields["autopilot"]
-
     async def _timed(self, awaitable: Awaitable[T], timeout_s: float, what: str) -> T:
         """Await on the link clock; LinkError naming what timed out."""
         task = asyncio.ensure_future(awaitable)

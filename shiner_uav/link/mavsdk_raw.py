@@ -9,26 +9,19 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-from shiner_uav.link.base import AUTOPILOT_COMPONENT
+from shiner_uav.link.base import AUTOPILOT_COMPONENT, LinkResources
 from shiner_uav.link.connstr import Endpoint
 
 
-class RawChannel:
-    """open_raw and the two byte paths. The link provides: endpoint, sysid, counters, tlog_path,
-    _mavsdk (the mavsdk.asyncio.Mavsdk), _transport, _tlog, _rx_parser, _tx_parser, _threadsafe,
-    and LinkResources' _open_tlog / _tlog_write."""
+class RawChannel(LinkResources):
+    """_open_raw and the two byte paths. Besides LinkAttributes the link provides: endpoint, _mavsdk
+    (the mavsdk.asyncio.Mavsdk) and _threadsafe, and keeps the two parsers set here."""
 
     endpoint: Endpoint
-    sysid: int
-    counters: dict[str, int]
     _mavsdk: Any
-    _transport: Any
-    _tlog: Any
     _rx_parser: Any
     _tx_parser: Any
     _threadsafe: Callable[..., None]
-    _open_tlog: Callable[[], None]
-    _tlog_write: Callable[[bytes], None]
 
     async def _open_raw(self) -> None:
         """Open the tlog and our transport, then MAVSDK's raw:// connection fed from it."""

@@ -12,12 +12,9 @@ import json
 import math
 from typing import Any, Callable
 
-from shiner_uav.clock import Clock
 from shiner_uav.link import modes
-from shiner_uav.link.base import AUTOPILOT_COMPONENT, OWN_COMPONENT, SensorSpec
-from shiner_uav.link.plausibility import PositionFilter
-from shiner_uav.link.telemetry import StatustextChunks, apply_health, is_reading
-from shiner_uav.link.waiters import Waiters
+from shiner_uav.link.base import AUTOPILOT_COMPONENT, OWN_COMPONENT, LinkAttributes
+from shiner_uav.link.telemetry import apply_health, is_reading
 
 _HEALTH_MESSAGES = frozenset({"GPS_RAW_INT", "SYS_STATUS", "EKF_STATUS_REPORT", "ESTIMATOR_STATUS", "STATUSTEXT",
                               "SYSTEM_TIME"})
@@ -33,24 +30,11 @@ class _Unsub:
         self._fn(handle)
 
 
-class MavsdkTelemetry:
-    """_subscribe and the callbacks (on the loop thread). The link provides: sysid, clock, sensor,
-    counters, position_filter, last_seen, home_amsl_m, flavour, _fields, _waiters (events
-    "heartbeat", "position", "sensor"), _chunks, _sensor_msg, _system, _plugins, _handles,
-    _heading_deg and _threadsafe."""
+class MavsdkTelemetry(LinkAttributes):
+    """_subscribe and the callbacks (on the loop thread); _waiters gets the events "heartbeat",
+    "position" and "sensor". Besides LinkAttributes the link provides the discovered _system and
+    _threadsafe, and keeps the _plugins, the _handles and _heading_deg (degrees) set here."""
 
-    sysid: int
-    clock: Clock
-    sensor: SensorSpec
-    counters: dict[str, int]
-    position_filter: PositionFilter
-    last_seen: dict[str, float]
-    home_amsl_m: float | None
-    flavour: str | None
-    _fields: dict[str, Any]
-    _waiters: Waiters
-    _chunks: StatustextChunks
-    _sensor_msg: str
     _system: Any
     _plugins: dict[str, Any]
     _handles: list[tuple[Any, Any]]
