@@ -3,9 +3,14 @@
 - pymavlink_link.PymavlinkLink: pymavlink's MAVLink 2 codec on asyncio transports (UDP in/out, TCP,
   serial), everything on the event loop; tlog, optional MAVLink 2 signing (signing_key=32 bytes,
   see load_signing_key); counters: messages, bad_packets, wrong_sysid, other_component,
-  ack_not_for_us, sent, send_dropped, setpoints.
+  ack_not_for_us, sent, send_dropped, setpoints. Its parts: pymavlink_decode (what it hears),
+  pymavlink_commands (what it tells the vehicle), signing (keys, signing state).
 - mavsdk_link.MavsdkLink: the mavsdk 4.x package. Counters messages, other_component, setpoints,
-  send_dropped; with a tlog (raw transport) also bad_packets, wrong_sysid, sent. No signing.
+  send_dropped; with a tlog (raw transport) also bad_packets, wrong_sysid, sent. No signing. Its
+  parts: mavsdk_telemetry (what it hears), mavsdk_commands (what it tells the vehicle), mavsdk_raw
+  (our own transport under MAVSDK), mavsdk_log (libmavsdk's log lines to Python logging).
+- base: the interface, the state, the constants and what both backends share (LinkAttributes,
+  LinkResources); telemetry: the streams asked for and the health reports decoded, for both.
 - connstr: connection strings (pymavlink forms) and their MAVSDK URLs; modes: mode numbers and names.
 Both identify as (sysid, 191) ONBOARD_CONTROLLER and talk to (sysid, 1).
 """
