@@ -136,7 +136,7 @@ def test_summary_of_a_clean_run(tmp_path: Path) -> None:
 def test_late_steps_fail_the_deadline_check(tmp_path: Path) -> None:
     s = _summary(tmp_path, late_step=1)
     assert s["step_deadline_misses"] == 2 and s["exit_code"] == 1
-    assert s["verdict"]["deadlines"] == {"ok": False, "value": 0.25, "threshold": 0.02, "detail": "2 of 8 steps late"}
+    assert s["verdict"]["deadlines"] == {"ok": False, "value": 0.25, "threshold": 0.05, "detail": "2 of 8 steps late"}
 
 
 def test_not_landed_fails_with_the_sysids(tmp_path: Path) -> None:
