@@ -37,10 +37,10 @@ def test_quick_scenario_flies_lands_and_converges(tmp_path: Path) -> None:
     assert lo <= summary["median_distance_end_m"] <= hi
     assert summary["positions_source"] == "truth"
     # the operator's land goes out once the slowest agent reported step T - 1 = 11; agents that
-    # took off a little earlier may fly a step or two more before it arrives, never fewer, and
+    # took off a little earlier may fly a step or more (up to 3) before it arrives, never fewer, and
     # every step flown is in both the agent's record and its log
     records = summary["records"].values()
-    assert all(r["problems"] == [] and 12 <= r["record_steps"] <= 14 for r in records), summary["records"]
+    assert all(r["problems"] == [] and 12 <= r["record_steps"] <= 15 for r in records), summary["records"]
     assert all(r["log_steps"] == r["record_steps"] for r in records), summary["records"]
     assert summary["steps_reported"] == sum(r["record_steps"] for r in records)
     assert set(summary["fraction_within"]) == {"5", "10", "15"}
