@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from .test_integration import AGENT, Agent, _config, free_ports, procs  # noqa: F401 (procs is a fixture)
+from .processes import AGENT, Agent, _config, free_ports, procs  # noqa: F401 (procs is a fixture)
 
 
 class PtyRelay(threading.Thread):
