@@ -44,6 +44,7 @@ class FakeConfig:
     sensor_name: str = "LIGHT"
     sensor_value: float = 0.25
     boot_scale: float | None = None  # None: ready at once; else the ArduPilot cold boot times this
+    boot_hold_s: float | None = None  # the boot timeline stops here (real-timeline s) until release_boot()
 
 
 # ArduCopter 4.5.5 cold boot (s): GPS fix, EKF origin, pre-arm healthy, EKF using GPS
@@ -79,13 +80,25 @@ class FakeAutopilot(asyncio.DatagramProtocol):
         self.gps_lost = False
         self._frozen: tuple | None = None
         self._boot_t0 = time.monotonic()
+        self._boot_hold_s = self.cfg.boot_hold_s
         self._tasks: list[asyncio.Task] = []
 
     # ------------------------------------------------------------ boot timeline
     def boot_s(self) -> float:
         """Seconds since boot, divided by the boot scale (so comparable with the real timeline)."""
         scale = self.cfg.boot_scale
-        return float("inf") if scale is None else (time.monotonic() - self._boot_t0) / scale
+        if scale is None:
+            return float("inf")
+        t = (time.monotonic() - self._boot_t0) / scale
+        return t if self._boot_hold_s is None else min(t, self._boot_hold_s)
+
+    def release_boot(self) -> None:
+        """Let a boot held at `boot_hold_s` run on from where it stopped (a test's slow set-up
+        then never eats the early part of the timeline)."""
+        if self._boot_hold_s is not None and self.cfg.boot_scale is not None:
+            held = self.boot_s()
+            self._boot_t0 = time.monotonic() - held * self.cfg.boot_scale
+        self._boot_hold_s = None
 
     def gps_fix(self) -> bool:
         return not self.gps_lost and self.boot_s() >= BOOT_GPS_FIX_S

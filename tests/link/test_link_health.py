@@ -19,6 +19,7 @@ from ..agent.conftest import base_config
 from .fake_autopilot import BOOT_EKF_GPS_S, FakeAutopilot, FakeConfig
 
 SCALE = 0.1  # the ArduCopter cold boot in a tenth of the time: EKF using GPS at 4 s
+BOOT_HOLD_S = 6.0  # where the boot waits for the test's link (s of the real timeline)
 
 
 def run(coro, timeout_s: float = 60.0):
@@ -31,7 +32,10 @@ def test_cold_boot_health_reports_reach_the_vehicle_state(udp_port, backend, fla
     cfg = base_config()
 
     async def main():
-        fake = await FakeAutopilot(udp_port, FakeConfig(flavour=flavour, boot_scale=SCALE)).start()
+        # the boot waits at 6 s (HEARTBEAT, EKF 0x00a7, no GPS fix yet) until the link is set up, so a
+        # slow start on a loaded machine cannot skip the part of the timeline before the fix
+        fake = await FakeAutopilot(udp_port, FakeConfig(flavour=flavour, boot_scale=SCALE,
+                                                        boot_hold_s=BOOT_HOLD_S)).start()
         link = open_link(backend, f"udpout:127.0.0.1:{udp_port}", 1, MonotonicClock(), SensorSpec(), None,
                          stream_timeout_s=2.0)
         await link.open()
@@ -44,6 +48,11 @@ def test_cold_boot_health_reports_reach_the_vehicle_state(udp_port, backend, fla
             assert fake.intervals[mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] == pytest.approx(0.1)
             assert fake.intervals[mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME] == pytest.approx(0.5)
             seen: list = []
+            deadline = MonotonicClock().now() + 10.0
+            while sum(s.position_time_s is not None for _, s, _ in seen) < 5 and MonotonicClock().now() < deadline:
+                seen.append((fake.boot_s(), link.state(), MonotonicClock().now()))
+                await asyncio.sleep(0.1)
+            fake.release_boot()
             refused = None
             while fake.boot_s() < BOOT_EKF_GPS_S + 5:
                 s = link.state()
