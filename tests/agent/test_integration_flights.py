@@ -8,6 +8,7 @@ import csv
 import socket
 import subprocess
 import time
+import tomllib
 import uuid
 
 from .processes import AGENT, MOCK, Agent, _config, _events, free_ports, needs_mock, procs  # noqa: F401 (procs is a fixture)
@@ -60,9 +61,14 @@ def test_three_vehicles_fly_from_the_ground_to_landing(procs, tmp_path):
         assert max(s["neighbours"] for s in steps) == 2  # heard both others over Zenoh
         assert all(set(e) >= {"t", "sysid", "event"} and e["sysid"] == i for e in a.events)
         assert (tmp_path / "rec" / f"sysid-{i}.jsonl").exists() and (tmp_path / "rec" / f"sysid-{i}.tlog").exists()
-    # the three started stepping together (the log's stamps are the real clock, even agent 2's)
+    # the three step on the same grid (the log's stamps are the real clock, even agent 2's, whose
+    # clock is 5.3 s off): each agent starts on the first grid point 0.5 s after it heard the last
+    # READY, so one that heard it late (a loaded machine) starts a slot later, on the same grid
+    dt_s = tomllib.loads(cfg.read_text())["rule"]["dt_s"]
     starts = [a.of("step")[0]["t"] for a in agents.values()]
-    assert max(starts) - min(starts) < 0.3
+    phases = [(t - min(starts)) % dt_s for t in starts]
+    assert all(min(ph, dt_s - ph) < 0.3 for ph in phases), starts
+    assert max(starts) - min(starts) < dt_s + 0.3, starts
     # agent 2, 5.3 s off, used both neighbours (asserted above) and said why it could
     said = [e["message"] for e in agents[2].of("info") if "clock" in e.get("message", "")]
     assert said and "-5.3 s off the autopilot's GPS time" in said[0]
