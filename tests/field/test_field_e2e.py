@@ -13,6 +13,8 @@ from pathlib import Path
 
 import psutil
 
+from .suite_load import LOAD_BOUND, failed_checks
+
 
 def test_quick_scenario_flies_lands_and_converges(tmp_path: Path) -> None:
     out = tmp_path / "quick"
@@ -23,11 +25,8 @@ def test_quick_scenario_flies_lands_and_converges(tmp_path: Path) -> None:
     )
     assert proc.returncode in (0, 1), proc.stderr[-3000:]
     summary = json.loads(proc.stdout)  # the summary JSON alone on stdout
-    # Every check must pass but one: step deadlines. Here two other pytest-xdist workers share the
-    # machine's two cores with the six agents, so late steps measure the test run, not the swarm;
-    # .ci/run's own quick run, alone on the machine, is judged on deadlines too (exit 1 if late).
-    failed = {name for name, check in summary["verdict"].items() if not check["ok"]}
-    assert failed <= {"deadlines"}, (summary["verdict"], proc.stderr[-3000:])
+    failed = failed_checks(summary)  # every check must pass but deadlines (suite_load.py)
+    assert failed <= LOAD_BOUND, (summary["verdict"], proc.stderr[-3000:])
     assert proc.returncode == (1 if failed else 0)
     assert summary == json.loads((out / "summary.json").read_text())
     assert summary["vehicles"] == 6

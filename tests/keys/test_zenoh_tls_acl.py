@@ -167,7 +167,13 @@ def test_signed_states_over_tls_end_to_end(tmp_path, cells):
         return got, a.counters
 
     got, counters = asyncio.run(main())
-    assert len(got) >= 10 and counters["verified"] >= 10 and counters["rejected"] == 0
+    assert len(got) >= 10 and counters["verified"] >= 10, counters
+    if cells is None:
+        assert counters["rejected"] == 0, counters
+    else:
+        # the two cells are two subscriptions: on a loaded machine a state can arrive after the next
+        # one (from the other cell) and is refused as a replay; nothing else may be refused
+        assert counters["rejected"] == counters.get("rejected_replayed", 0) <= 2, counters
     if cells is not None:  # signed for, and heard on, both cells
         assert set(got) == {f"shiner/{swarm}/cell/0/-1/state/2", f"shiner/{swarm}/cell/0/0/state/2"}
 

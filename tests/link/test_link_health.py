@@ -26,6 +26,14 @@ def run(coro, timeout_s: float = 60.0):
     return asyncio.run(asyncio.wait_for(coro, timeout_s))
 
 
+async def settled(link, done, timeout_s: float = 5.0):
+    """The link's state once `done(state)` holds, or after timeout_s (the asserts then say what is wrong)."""
+    deadline = MonotonicClock().now() + timeout_s
+    while not done(link.state()) and MonotonicClock().now() < deadline:
+        await asyncio.sleep(0.05)
+    return link.state()
+
+
 @pytest.mark.parametrize("backend,flavour", [("pymavlink", "ardupilot"), ("mavsdk", "ardupilot"),
                                              ("pymavlink", "px4"), ("mavsdk", "px4")])
 def test_cold_boot_health_reports_reach_the_vehicle_state(udp_port, backend, flavour):
@@ -68,7 +76,8 @@ def test_cold_boot_health_reports_reach_the_vehicle_state(udp_port, backend, fla
                        for s, mono in early)
             assert any(s.ekf_flags == 0x00a7 for t, s, _ in seen if t < BOOT_EKF_GPS_S - 1)
             assert all(s.prearm_ok is False for t, s, _ in seen if 1.0 < t < 20.0 and s.sys_status_time_s)
-            final = link.state()
+            # the boot ends 0.5 s after the EKF uses GPS, a report or two at 2 Hz: wait for them on a slow machine
+            final = await settled(link, lambda s: s.ekf_flags == 0x033f and s.prearm_ok is True)
             assert final.gps_fix_type == 3 and final.gps_satellites == 12 and final.ekf_flags == 0x033f
             assert final.prearm_ok is True and final.lat_deg == pytest.approx(47.397742)
             assert final.system_time_unix_s is not None and abs(final.system_time_unix_s - time.time()) < 2.0
@@ -80,7 +89,7 @@ def test_cold_boot_health_reports_reach_the_vehicle_state(udp_port, backend, fla
             # GPS lost: the fix drops, the EKF loses its position, GLOBAL_POSITION_INT goes on, frozen
             fake.gps_lost = True
             await asyncio.sleep(1.5)
-            lost = link.state()
+            lost = await settled(link, lambda s: s.gps_fix_type == 0 and s.ekf_flags is not None and not s.ekf_flags & 0x10)
             now = MonotonicClock().now()
             assert now - lost.position_time_s < 0.5 and lost.gps_fix_type == 0
             assert judge_position(lost, now, cfg).kind == GPS_LOST
